@@ -1,0 +1,104 @@
+"""Read and write identified models as ROS 2 parameter files (``--params-file``).
+
+The file format, also given in ``msg_conventions.md``::
+
+    /**:
+      ros__parameters:
+        model:
+          a: [a1, a2]            # A(q^-1) = 1 + a1 q^-1 + a2 q^-2
+          b: [b1, b2]            # B(q^-1) = b1 q^-1 + b2 q^-2
+          delay: 1               # extra dead time d [samples]
+          integrator: false      # true: A Δy = q^-d B u + c
+          offset: 0.0            # c [output_unit]
+          sample_time: 0.01      # [s]
+          input_offset: 5.0      # [V]
+          output_unit: rad
+          covariance: [...]      # optional, row-major n×n over [a, b, (c)]
+
+The ``/**`` wildcard makes the same file load into ``mrls_estimator`` and ``mvc_controller``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from pam_identify.arx import ArxModel, ModelError
+
+__all__ = ['MODEL_PARAMETER_PREFIX', 'model_to_parameters', 'model_from_parameters',
+           'save_model', 'load_model']
+
+MODEL_PARAMETER_PREFIX = 'model'
+
+
+def model_to_parameters(model: ArxModel) -> dict[str, Any]:
+    """The ``model:`` mapping of a parameter file for ``model``."""
+    params: dict[str, Any] = {
+        'a': [float(v) for v in model.a],
+        'b': [float(v) for v in model.b],
+        'delay': int(model.delay),
+        'integrator': bool(model.integrator),
+        'offset': float(model.offset),
+        'sample_time': float(model.sample_time),
+        'input_offset': float(model.input_offset),
+        'output_unit': model.output_unit,
+    }
+    if model.covariance is not None:
+        params['covariance'] = [float(v) for v in np.asarray(model.covariance).ravel()]
+    return params
+
+
+def model_from_parameters(params: Mapping[str, Any]) -> ArxModel:
+    """Build a model from the ``model:`` mapping (or ROS parameters ``model.*`` without prefix)."""
+    try:
+        a = [float(v) for v in params['a']]
+        b = [float(v) for v in params['b']]
+    except KeyError as err:
+        raise ModelError(f'model is missing the key {err.args[0]!r}') from None
+    except (TypeError, ValueError):
+        raise ModelError('model.a and model.b must be lists of numbers') from None
+    covariance = None
+    flat = params.get('covariance')
+    if flat is not None and len(flat) > 0:
+        flat_array = np.asarray(flat, dtype=float)
+        n = int(round(np.sqrt(flat_array.size)))
+        if n * n != flat_array.size:
+            raise ModelError(f'model.covariance must hold n*n values, got {flat_array.size}')
+        covariance = flat_array.reshape(n, n)
+    return ArxModel(
+        a=tuple(a), b=tuple(b),
+        delay=int(params.get('delay', 0)),
+        integrator=bool(params.get('integrator', False)),
+        offset=float(params.get('offset', 0.0)),
+        sample_time=float(params.get('sample_time', 0.01)),
+        input_offset=float(params.get('input_offset', 5.0)),
+        output_unit=str(params.get('output_unit', 'rad')),
+        covariance=covariance,
+    )
+
+
+def save_model(path: Path | str, model: ArxModel, comment: str = '') -> None:
+    """Write ``model`` as a ROS 2 parameter file (``/**: ros__parameters: model: ...``)."""
+    document = {'/**': {'ros__parameters': {MODEL_PARAMETER_PREFIX: model_to_parameters(model)}}}
+    text = yaml.safe_dump(document, sort_keys=False, default_flow_style=None)
+    header = ''.join(f'# {line}\n' for line in comment.splitlines())
+    Path(path).write_text(header + text)
+
+
+def load_model(path: Path | str) -> ArxModel:
+    """Read a model written by :func:`save_model` (or any params file holding ``model:``)."""
+    try:
+        document = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ModelError(f'Could not read model file {path}: {err}') from None
+    if not isinstance(document, dict):
+        raise ModelError(f'{path} is not a ROS 2 parameter file')
+    for node_section in document.values():
+        params = (node_section or {}).get('ros__parameters', {}) if isinstance(
+            node_section, dict) else {}
+        if MODEL_PARAMETER_PREFIX in params:
+            return model_from_parameters(params[MODEL_PARAMETER_PREFIX])
+    raise ModelError(f'{path} holds no "model:" under ros__parameters')

@@ -1,0 +1,122 @@
+"""Conventions every pam_manipulator node shares: environment, topic names, QoS, parameters.
+
+This is the only ROS-facing helper module; the algorithms never import it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from typing import Any
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
+
+from pam_sim.parameters import check_value
+
+__all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_config',
+           'Topics']
+
+
+class Topics:
+    """Relative topic names (``--ros-args -r __ns:=/pam`` moves them all)."""
+
+    JOINT_STATES = 'joint_states'
+    VALVE_COMMAND = 'valve_command'
+    VALVE_APPLIED = 'valve_applied'
+    PRESSURE_AGONIST = 'muscle_pressure/agonist'
+    PRESSURE_ANTAGONIST = 'muscle_pressure/antagonist'
+    LOAD_TORQUE = 'load_torque'
+    REFERENCE = 'reference'
+    REFERENCE_PREVIEW = 'reference_preview'
+    ARX_PARAMS = 'arx_params'
+    ESTIMATOR_DIAGNOSTICS = 'mrls_diagnostics'
+    CONTROLLER_DIAGNOSTICS = 'controller_diagnostics'
+    CLOCK = '/clock'
+
+
+# REP-2003: sensor streams best effort on the subscriber side; commands and models reliable.
+SENSOR_QOS = qos_profile_sensor_data
+RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST)
+
+
+def prepare_ros_environment(isolate_domain: bool = False) -> None:
+    """Set the environment a pam_manipulator process needs before ``rclpy.init``.
+
+    * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the caller chose a range (a lab
+      running the joint across machines sets ``SUBNET`` explicitly).
+    * ``ROS_LOG_DIR`` in a temporary folder when neither it nor ``HOME`` is set.
+    * With ``isolate_domain`` (the demo and experiment runners, which host every node in one
+      process), a ``ROS_DOMAIN_ID`` of their own unless one is set.
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if 'ROS_LOG_DIR' not in os.environ and 'HOME' not in os.environ:
+        os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='pam_roslog_')
+    if isolate_domain and 'ROS_DOMAIN_ID' not in os.environ:
+        os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 90)
+
+
+def _descriptor(name: str, value: Any, meta: dict[str, Any]) -> ParameterDescriptor:
+    unit = meta.get('unit', '')
+    text = meta.get('description', '') + (f' [{unit}]' if unit else '')
+    if meta.get('choices'):
+        text += f' (one of: {", ".join(meta["choices"])})'
+    descriptor = ParameterDescriptor(name=name, description=text)
+    low, high = meta.get('minimum'), meta.get('maximum')
+    if isinstance(value, bool) or low is None or high is None:
+        return descriptor
+    if isinstance(value, int):
+        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    elif isinstance(value, float) and not meta.get('exclusive_minimum'):
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return descriptor
+
+
+def declare_config(node: Node, config: Any, prefix: str = '') -> Any:
+    """Declare every spec'd field of dataclass ``config`` as a parameter; return the config read.
+
+    Values come from ``--params-file`` / ``-p`` overrides, defaults from ``config``. Out-of-range
+    values are refused (the exception names the parameter and the reason), here and later in
+    ``set_parameters`` through :func:`refuse_invalid`.
+    """
+    values = {}
+    for config_field in dataclasses.fields(config):
+        meta = dict(config_field.metadata)
+        if 'description' not in meta:
+            continue
+        name = prefix + config_field.name
+        default = getattr(config, config_field.name)
+        if isinstance(default, tuple):
+            default = list(default)
+        declared = node.declare_parameter(name, default, _descriptor(name, default, meta))
+        value = declared.value
+        reason = check_value(name, value, meta)
+        if reason:
+            raise ValueError(f'parameter {reason}')
+        values[config_field.name] = tuple(value) if isinstance(
+            getattr(config, config_field.name), tuple) else value
+    return dataclasses.replace(config, **values)
+
+
+def refuse_invalid(config_type: type, prefix: str = ''):
+    """An on-set-parameters callback refusing values outside the specs of ``config_type``."""
+    metas = {prefix + f.name: dict(f.metadata) for f in dataclasses.fields(config_type)
+             if 'description' in f.metadata}
+
+    def callback(parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            meta = metas.get(parameter.name)
+            if meta is None:
+                continue
+            reason = check_value(parameter.name, parameter.value, meta)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    return callback
