@@ -13,7 +13,7 @@ stamp_of_inputs() {
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.pam_stamp" 2>/dev/null)" != "$(stamp_of_inputs)" ]; then
   echo "[pam] setting up $VENV (ROS 2 Jazzy rclpy, messages, rosbags, numpy, scipy from PyPI) ..." >&2
   "$PYTHON_BIN" -m venv "$VENV"
-  "$VENV/bin/python" -m pip install --quiet --upgrade pip >&2
+  "$VENV/bin/python" -m pip install --quiet --upgrade pip wheel setuptools >&2
   "$VENV/bin/python" -m pip install --quiet -r "$REPO_ROOT/requirements.txt" >&2
   "$VENV/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e "$REPO_ROOT" >&2
   stamp_of_inputs > "$VENV/.pam_stamp"
