@@ -30,3 +30,57 @@ def ros_context() -> Iterator[object]:
     finally:
         if context.ok():
             rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def spin_nodes(ros_context) -> Iterator[object]:
+    """``spin_nodes(*nodes)`` spins nodes on a SingleThreadedExecutor in a thread.
+
+    At teardown every executor started is shut down and its thread joined, then the nodes are
+    destroyed (before ``ros_context`` shuts the context down), so nothing is left spinning.
+    """
+    import threading
+
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    started = []
+
+    def spin_forever(executor) -> None:
+        try:
+            executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def start(*nodes):
+        executor = SingleThreadedExecutor(context=ros_context)
+        for node in nodes:
+            executor.add_node(node)
+        thread = threading.Thread(target=spin_forever, args=(executor,), daemon=True)
+        thread.start()
+        started.append((executor, thread, nodes))
+        return executor
+
+    try:
+        yield start
+    finally:
+        for executor, thread, nodes in started:
+            executor.shutdown(timeout_sec=5.0)
+            thread.join(timeout=10.0)
+            for node in nodes:
+                node.destroy_node()
+
+
+@pytest.fixture
+def wait_until():
+    """``wait_until(predicate, timeout=10.0)``: poll until it holds; return whether it did."""
+    import time
+
+    def wait(predicate, timeout: float = 10.0, poll: float = 0.005) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(poll)
+        return bool(predicate())
+
+    return wait

@@ -1,0 +1,264 @@
+"""The ``bag_recorder`` node: record topics as they are (raw CDR) into a rosbag2 with rosbags."""
+
+from __future__ import annotations
+
+import importlib
+import queue
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from pam_sim.ros_common import Topics, prepare_ros_environment
+
+__all__ = ['BagRecorderNode', 'RecorderError', 'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
+
+DEFAULT_TOPICS = (Topics.JOINT_STATES, Topics.VALVE_COMMAND, Topics.VALVE_APPLIED,
+                  Topics.REFERENCE, Topics.ARX_PARAMS)
+# Recorded too when some node publishes them (ground truth and diagnostics for reports).
+OPTIONAL_TOPICS = (Topics.PRESSURE_AGONIST, Topics.PRESSURE_ANTAGONIST, Topics.LOAD_TORQUE,
+                   Topics.ESTIMATOR_DIAGNOSTICS, Topics.CONTROLLER_DIAGNOSTICS)
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+# Reliable and deep: the recorder must not drop what a reliable publisher offers in a burst.
+RECORDER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+
+class RecorderError(ValueError):
+    """A recorder parameter is unusable (the message names the value)."""
+
+
+def _message_class(type_name: str) -> Any:
+    """Return the rclpy message class of ``pkg/msg/Name``."""
+    try:
+        package, kind, name = type_name.split('/')
+        return getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except (ValueError, ImportError, AttributeError):
+        raise RecorderError(f'unknown message type {type_name!r} '
+                            '(expected pkg/msg/Name of an installed package)') from None
+
+
+class BagWriterThread:
+    """A rosbags ``Writer`` owned by one thread, fed through a queue.
+
+    The sqlite3 storage may only be used from the thread that opened it, and the executor
+    calling the subscriptions is not necessarily the thread that built the node; a writer
+    thread serves both storages alike and keeps disk I/O out of the callbacks.
+    """
+
+    def __init__(self, path: Path, storage: StoragePlugin, typestore: Any) -> None:
+        self.counts: dict[str, int] = {}
+        self.error: str | None = None
+        self._typestore = typestore
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._closed = False
+        self._close_lock = threading.Lock()
+        opened = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, args=(path, storage, opened),
+                                        name='bag_writer', daemon=True)
+        self._thread.start()
+        failure = opened.get()
+        if failure is not None:
+            self._thread.join()
+            raise RecorderError(f'cannot create bag {str(path)!r}: {failure}')
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def add_connection(self, topic: str, type_name: str) -> None:
+        self._queue.put(('add', topic, type_name))
+
+    def write(self, topic: str, stamp_ns: int, data: bytes) -> None:
+        if not self._closed:
+            self._queue.put(('write', topic, stamp_ns, data))
+
+    def close(self) -> bool:
+        """Write what is queued, close the bag, join the thread; False if already closed."""
+        with self._close_lock:
+            if self._closed:
+                return False
+            self._closed = True
+        self._queue.put(('close',))
+        self._thread.join()
+        return True
+
+    def _run(self, path: Path, storage: StoragePlugin, opened: queue.SimpleQueue) -> None:
+        try:
+            writer = Writer(path, version=9, storage_plugin=storage)
+            writer.open()
+        except Exception as error:  # noqa: BLE001 - reported to the constructor
+            opened.put(str(error))
+            return
+        opened.put(None)
+        connections: dict[str, Any] = {}
+        try:
+            while True:
+                item = self._queue.get()
+                if item[0] == 'close':
+                    break
+                if self.error is not None:
+                    continue
+                try:
+                    if item[0] == 'add':
+                        connections[item[1]] = writer.add_connection(
+                            item[1], item[2], typestore=self._typestore)
+                        self.counts[item[1]] = 0
+                    else:
+                        writer.write(connections[item[1]], item[2], item[3])
+                        self.counts[item[1]] += 1
+                except Exception as error:  # noqa: BLE001 - keep the bag closable
+                    self.error = f'{type(error).__name__}: {error}'
+        finally:
+            writer.close()
+
+
+class BagRecorderNode(Node):
+    """Record ``topics`` (and ``optional_topics`` when published) into the bag ``output``.
+
+    Subscriptions are raw (the CDR bytes are written as they arrive), reliable, and the log
+    time of each message is this node's clock (simulation time under ``use_sim_time``). A
+    topic whose type is not given in ``types`` is subscribed as soon as a publisher of it
+    appears in the graph. :meth:`close` (called on shutdown, by ``destroy_node`` and by
+    ``main``'s ``finally``) writes the metadata, after which the bag is complete.
+
+    Attributes
+    ----------
+    message_count : dict[str, int]
+        Messages written so far, per resolved topic name.
+    bag_path : pathlib.Path
+        The bag directory.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('bag_recorder', **kwargs)
+        text = ParameterDescriptor
+        topics = self.declare_parameter('topics', list(DEFAULT_TOPICS), text(
+            description='topics to record (relative names resolve in the node namespace)',
+            read_only=True)).value
+        optional = self.declare_parameter('optional_topics', list(OPTIONAL_TOPICS), text(
+            description='topics recorded too when a publisher of them appears',
+            read_only=True)).value
+        types = self.declare_parameter('types', Parameter.Type.STRING_ARRAY, text(
+            description='message types parallel to topics (pkg/msg/Name); an empty entry or '
+                        'no list at all: discovered from the graph', read_only=True)).value
+        output = self.declare_parameter('output', '', text(
+            description='bag directory to create (must not exist); empty: '
+                        'bag_<unix time> in the working directory', read_only=True)).value
+        storage = self.declare_parameter('storage', 'mcap', text(
+            description='storage plugin (one of: mcap, sqlite3)', read_only=True)).value
+        self.declare_parameter('discovery_period', 0.2, text(
+            description='how often the graph is searched for the topics still missing [s]',
+            read_only=True))
+        if storage not in STORAGES:
+            raise RecorderError(f'storage must be one of mcap, sqlite3, got {storage!r}')
+        types = list(types or [])
+        if types and len(types) != len(topics):
+            raise RecorderError(f'types has {len(types)} entries but topics has {len(topics)}')
+        if not output:
+            output = f'bag_{self.get_clock().now().nanoseconds // 1_000_000_000}'
+        self.bag_path = Path(output)
+        if self.bag_path.exists():
+            raise RecorderError(f'output {str(self.bag_path)!r} exists; give a new directory')
+        wanted = {self.resolve_topic_name(t): (types[i] if types else '')
+                  for i, t in enumerate(topics)}
+        for name in optional:
+            wanted.setdefault(self.resolve_topic_name(name), '')
+        self._pending = {name: type_ for name, type_ in wanted.items() if not type_}
+        self._typestore = get_typestore(Stores.ROS2_JAZZY)
+        self._recording: dict[str, Any] = {}
+        self.bag_path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = BagWriterThread(self.bag_path, STORAGES[storage], self._typestore)
+        for name, type_name in wanted.items():
+            if type_name:
+                self._subscribe(name, type_name)
+        self._discovery = self.create_timer(
+            self.get_parameter('discovery_period').value, self._discover,
+            clock=rclpy.clock.Clock())
+        self._discover()
+        self.context.on_shutdown(self.close)
+        self.get_logger().info(
+            f'recording {len(wanted)} topic(s) into {self.bag_path} ({storage})')
+
+    @property
+    def closed(self) -> bool:
+        """True once the bag has been closed (no more messages are written)."""
+        return self._writer.closed
+
+    @property
+    def message_count(self) -> dict[str, int]:
+        """Messages written so far, per resolved topic name."""
+        return dict(self._writer.counts)
+
+    def _discover(self) -> None:
+        if not self._pending:
+            return
+        for name, types in self.get_topic_names_and_types():
+            if name in self._pending and types:
+                del self._pending[name]
+                self._subscribe(name, types[0])
+
+    def _subscribe(self, name: str, type_name: str) -> None:
+        message_class = _message_class(type_name)
+        self._writer.add_connection(name, type_name)
+
+        def record(data: bytes, topic: str = name) -> None:
+            self._writer.write(topic, self.get_clock().now().nanoseconds, data)
+
+        self._recording[name] = self.create_subscription(
+            message_class, name, record, RECORDER_QOS, raw=True)
+        self.get_logger().info(f'recording {name} [{type_name}]')
+
+    def close(self) -> None:
+        """Close the bag (idempotent): writes the metadata, so the bag is complete."""
+        if not self._writer.close():
+            return
+        counts = self._writer.counts
+        line = f'bag {self.bag_path} closed: {sum(counts.values())} message(s) ' + ', '.join(
+            f'{topic}={count}' for topic, count in counts.items())
+        if self._writer.error:
+            line += f'; writing failed: {self._writer.error}'
+        # The context may be shut down already: then the line goes to stderr directly.
+        if self.context.ok():
+            self.get_logger().info(line)
+        else:
+            print(f'[bag_recorder] {line}', file=sys.stderr)
+
+    def destroy_node(self) -> None:
+        """Close the bag, then destroy the node."""
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
+    prepare_ros_environment()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = BagRecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (RecorderError, ParameterException, OSError) as error:
+        print(f'bag_recorder: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""bag_recorder: every message a second subscriber saw is in the bag, which closes cleanly."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from pam_identify.bag_recorder_node import BagRecorderNode
+
+pytestmark = pytest.mark.ros
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def deserialize(raw: bytes, typename: str) -> object:
+    """rosbags' CDR reader, tolerant of Fast CDR's padding after an empty last sequence.
+
+    rclpy serialises a JointState with ``effort=[]`` with 4 trailing bytes, more than rosbags'
+    size check allows (RUNTIME.md); the message definition's own reader takes it.
+    """
+    msgdef = TYPESTORE.get_msgdef(typename)
+    return msgdef.deserialize_cdr_le(raw[4:], 0, msgdef.cls, TYPESTORE)[0]
+
+
+def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
+    """Every message of the bag at ``path``: topic → [(log time ns, message)]."""
+    messages: dict[str, list[tuple[int, object]]] = {}
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        for connection, log_time, raw in reader.messages():
+            messages.setdefault(connection.topic, []).append(
+                (log_time, deserialize(raw, connection.msgtype)))
+    return messages
+
+
+def joint_state(k: int) -> JointState:
+    """A JointState whose last sequence (effort) is empty: the CDR padding trap."""
+    return JointState(name=['pam_joint'], position=[0.001 * k], velocity=[-0.5 * k])
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_records_every_message_a_second_subscriber_saw(storage, tmp_path, ros_context,
+                                                       spin_nodes, wait_until):
+    import rclpy
+
+    bag = tmp_path / 'bag'
+    # joint_states with its type given, valve_command discovered from the graph.
+    recorder = BagRecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(bag)), Parameter('storage', value=storage),
+        Parameter('topics', value=['joint_states', 'valve_command']),
+        Parameter('types', value=['sensor_msgs/msg/JointState', '']),
+        Parameter('optional_topics', value=['load_torque']),
+        Parameter('discovery_period', value=0.05)])
+    source = rclpy.create_node('source', context=ros_context)
+    states = source.create_publisher(JointState, 'joint_states', QOS)
+    commands = source.create_publisher(Float64, 'valve_command', QOS)
+    seen = {'/joint_states': [], '/valve_command': []}
+    witness = rclpy.create_node('witness', context=ros_context)
+    witness.create_subscription(JointState, 'joint_states',
+                                lambda m: seen['/joint_states'].append(m), QOS)
+    witness.create_subscription(Float64, 'valve_command',
+                                lambda m: seen['/valve_command'].append(m), QOS)
+    spin_nodes(recorder, source, witness)
+    assert wait_until(lambda: states.get_subscription_count() == 2
+                      and commands.get_subscription_count() == 2), 'recorder never subscribed'
+
+    count = 300
+    for k in range(count):
+        states.publish(joint_state(k))
+        commands.publish(Float64(data=5.0 + 0.01 * (k % 7)))
+        if k % 50 == 0:
+            time.sleep(0.01)
+    assert wait_until(lambda: len(seen['/valve_command']) == count
+                      and recorder.message_count.get('/valve_command') == count
+                      and recorder.message_count.get('/joint_states') == count)
+    recorder.close()
+    assert recorder.closed
+
+    recorded = read_bag(bag)
+    assert set(recorded) == {'/joint_states', '/valve_command'}  # load_torque never published
+    assert [m.position[0] for _, m in recorded['/joint_states']] == \
+        [m.position[0] for m in seen['/joint_states']]
+    assert [m.data for _, m in recorded['/valve_command']] == \
+        [m.data for m in seen['/valve_command']]
+    assert list(recorded['/joint_states'][0][1].effort) == []
+    log_times = [t for t, _ in recorded['/joint_states']]
+    assert log_times == sorted(log_times) and log_times[0] > 0
+
+
+def test_refuses_an_existing_output(tmp_path, ros_context):
+    (tmp_path / 'bag').mkdir()
+    with pytest.raises(ValueError, match='exists'):
+        BagRecorderNode(context=ros_context,
+                        parameter_overrides=[Parameter('output', value=str(tmp_path / 'bag'))])
