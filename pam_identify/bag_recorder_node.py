@@ -175,6 +175,8 @@ class BagRecorderNode(Node):
         for name in optional:
             wanted.setdefault(self.resolve_topic_name(name), '')
         self._pending = {name: type_ for name, type_ in wanted.items() if not type_}
+        for type_name in filter(None, wanted.values()):
+            _message_class(type_name)  # refuse an unknown type before creating the bag
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
         self._recording: dict[str, Any] = {}
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)

@@ -84,3 +84,28 @@ def wait_until():
         return bool(predicate())
 
     return wait
+
+
+@pytest.fixture
+def ros_subprocess_env(tmp_path) -> Iterator[dict]:
+    """The environment for a console-script subprocess: loopback, this session's domain.
+
+    At teardown Fast DDS's own ``fastdds shm clean`` removes the shared-memory segments no live
+    process holds any more (a killed subprocess leaves its segments behind).
+    """
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bin_dir = str(Path(sys.executable).parent)
+    env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_LOG_DIR=str(tmp_path / 'ros_log'),
+               PATH=bin_dir + os.pathsep + os.environ.get('PATH', ''))
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    try:
+        yield env
+    finally:
+        fastdds = Path(bin_dir) / 'fastdds'
+        if fastdds.exists():
+            subprocess.run([str(fastdds), 'shm', 'clean'], env=env, timeout=30,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -101,3 +104,70 @@ def test_refuses_an_existing_output(tmp_path, ros_context):
     with pytest.raises(ValueError, match='exists'):
         BagRecorderNode(context=ros_context,
                         parameter_overrides=[Parameter('output', value=str(tmp_path / 'bag'))])
+
+
+def start_recorder(env: dict, bag: Path, storage: str, *params: str) -> subprocess.Popen:
+    """The ``bag_recorder`` console script as a subprocess (stdout/stderr piped)."""
+    script = Path(sys.executable).parent / 'bag_recorder'
+    command = [str(script), '--ros-args', '-p', f'output:={bag}', '-p', f'storage:={storage}']
+    for param in params:
+        command += ['-p', param]
+    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True)
+
+
+@pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'mcap'),
+                                          (signal.SIGINT, 'sqlite3'),
+                                          (signal.SIGTERM, 'sqlite3')])
+def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, ros_context, spin_nodes,
+                                            wait_until, ros_subprocess_env):
+    import rclpy
+
+    bag = tmp_path / 'bag'
+    # valve_command with its type given; joint_states discovered from the graph.
+    process = start_recorder(ros_subprocess_env, bag, storage, 'topics:=[valve_command]',
+                             'types:=[std_msgs/msg/Float64]', 'optional_topics:=[joint_states]',
+                             'discovery_period:=0.05')
+    try:
+        source = rclpy.create_node('source', context=ros_context)
+        commands = source.create_publisher(Float64, 'valve_command', QOS)
+        states = source.create_publisher(JointState, 'joint_states', QOS)
+        seen = []
+        witness = rclpy.create_node('witness', context=ros_context)
+        witness.create_subscription(Float64, 'valve_command', lambda m: seen.append(m.data), QOS)
+        spin_nodes(source, witness)
+        assert wait_until(lambda: commands.get_subscription_count() == 2
+                          and states.get_subscription_count() == 1, timeout=20.0), \
+            'the recorder subprocess never subscribed'
+        count = 200
+        for k in range(count):
+            commands.publish(Float64(data=float(k)))
+            states.publish(joint_state(k))
+        assert wait_until(lambda: len(seen) == count)
+        time.sleep(0.5)  # the recorder is a peer of the witness: let it take the last ones
+        process.send_signal(sig)
+        _, stderr = process.communicate(timeout=20.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 0, stderr
+    assert 'closed: 400 message(s)' in stderr
+    recorded = read_bag(bag)
+    assert [m.data for _, m in recorded['/valve_command']] == seen
+    assert [m.position[0] for _, m in recorded['/joint_states']] == \
+        [0.001 * k for k in range(count)]
+
+
+@pytest.mark.parametrize('param, reason', [('storage:=zip', 'storage must be one of'),
+                                           ('types:=[std_msgs/msg/Nope]',
+                                            'unknown message type')])
+def test_subprocess_bad_parameter_exits_2_with_one_line(param, reason, tmp_path,
+                                                        ros_subprocess_env):
+    process = start_recorder(ros_subprocess_env, tmp_path / 'bag', 'mcap',
+                             'topics:=[valve_command]', param)
+    _, stderr = process.communicate(timeout=30.0)
+    assert process.returncode == 2
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and reason in lines[0], stderr
+    assert not (tmp_path / 'bag').exists()

@@ -1,0 +1,22 @@
+# bag_recorder: record the loop's topics into a rosbag2 directory (rosbags Writer, raw CDR).
+# ros2 run pam_manipulator bag_recorder --ros-args --params-file params/bag_recorder.yaml
+# (every parameter is read only once the node runs; see msg_conventions.md "bag_recorder").
+/**:
+  ros__parameters:
+    # Topics always recorded (relative names resolve in the node's namespace).
+    topics: [joint_states, valve_command, valve_applied, reference, arx_params]
+    # Message types parallel to `topics` (pkg/msg/Name); leave it out to discover each type
+    # from the graph as soon as a publisher appears. An empty entry means "discover" too.
+    # types: [sensor_msgs/msg/JointState, std_msgs/msg/Float64, std_msgs/msg/Float64,
+    #         sensor_msgs/msg/JointState, std_msgs/msg/Float64MultiArray]
+    # Recorded too when some node publishes them (types always discovered).
+    optional_topics: [muscle_pressure/agonist, muscle_pressure/antagonist, load_torque,
+                      mrls_diagnostics, controller_diagnostics]
+    # Bag directory to create; it must not exist. Empty: bag_<unix time> in the working dir.
+    output: ''
+    # Storage plugin: mcap (the Jazzy default of `ros2 bag`) or sqlite3.
+    storage: mcap
+    # How often the graph is searched for topics not yet subscribed [s].
+    discovery_period: 0.2
+    # Lockstep runs: log times follow the simulated /clock, like the joint_sim stamps.
+    use_sim_time: false
