@@ -1,0 +1,436 @@
+"""Run pam_manipulator console scripts as subprocesses on a domain of their own, and watch them.
+
+Every process started here gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the test's own
+``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path`` and unbuffered output captured to
+files. :class:`ProcessHarness` kills whatever is left at the end and removes the Fast DDS
+shared-memory segments that appeared during the test and that no live process holds.
+:class:`Observer` is an rclpy node in the test process, on a private context spun in a thread.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+VENV_BIN = REPO_ROOT / '.venv' / 'bin'
+
+#: console script → the module whose ``main`` it runs (setup.py ``console_scripts``).
+SCRIPT_MODULES = {
+    'joint_sim': 'pam_sim.joint_sim_node',
+    'mrls_estimator': 'pam_control.estimator_node',
+    'mvc_controller': 'pam_control.controller_node',
+    'trajectory_generator': 'pam_control.trajectory_node',
+    'bag_recorder': 'pam_identify.bag_recorder_node',
+    'pam_identify': 'pam_identify.cli',
+}
+
+SHM_DIR = Path('/dev/shm')
+_SHM_PATTERN = re.compile(r'^(sem\.)?fastrtps_|^fast_datasharing')
+_domain_counter = itertools.count()
+
+
+def script_path(name: str) -> Path:
+    """The console script ``name`` in the project's virtual environment (or beside python)."""
+    for folder in (VENV_BIN, Path(sys.executable).parent):
+        candidate = folder / name
+        if candidate.exists():
+            return candidate
+    return VENV_BIN / name
+
+
+def missing_scripts(names: Iterable[str]) -> list[str]:
+    """The scripts among ``names`` that are absent or whose module has not landed yet."""
+    missing = []
+    for name in names:
+        module = SCRIPT_MODULES.get(name)
+        try:
+            found = module is None or importlib.util.find_spec(module) is not None
+        except ModuleNotFoundError:
+            found = False
+        if not script_path(name).exists() or not found:
+            missing.append(f'{name} ({module})')
+    return missing
+
+
+def require_scripts(*names: str) -> None:
+    """Skip the calling test when one of the console scripts (or its module) is missing."""
+    missing = missing_scripts(names)
+    if missing:
+        pytest.skip('not landed yet: ' + ', '.join(missing))
+
+
+def _udp_ports_in_use() -> set[int]:
+    ports: set[int] = set()
+    for table in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local = line.split()[1]
+            ports.add(int(local.rsplit(':', 1)[1], 16))
+    return ports
+
+
+def allocate_domain_id() -> int:
+    """A ROS domain id (0–101) no participant on this machine is using, distinct per call.
+
+    Fast DDS binds UDP ports ``7400 + 250·id .. 7400 + 250·id + 249`` for a domain; a domain
+    none of whose ports is bound has no participant. The start point depends on the pid and a
+    counter, so two test sessions and two tests of one session pick different domains.
+    """
+    in_use = _udp_ports_in_use()
+    start = (os.getpid() * 7 + next(_domain_counter) * 13) % 102
+    for offset in range(102):
+        domain = (start + offset) % 102
+        base = 7400 + 250 * domain
+        if not any(base <= port < base + 250 for port in in_use):
+            return domain
+    return start
+
+
+def shm_segments() -> set[str]:
+    """Names of the Fast DDS shared-memory segments in /dev/shm now."""
+    try:
+        return {name for name in os.listdir(SHM_DIR) if _SHM_PATTERN.match(name)}
+    except OSError:
+        return set()
+
+
+def _segments_held_by_live_processes() -> set[str]:
+    held: set[str] = set()
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit():
+            continue
+        try:
+            maps = Path(f'/proc/{pid}/maps').read_text()
+        except OSError:
+            maps = ''
+        held.update(m.group(1) for m in re.finditer(r'/dev/shm/(\S+)', maps))
+        try:
+            fds = os.listdir(f'/proc/{pid}/fd')
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                target = os.readlink(f'/proc/{pid}/fd/{fd}')
+            except OSError:
+                continue
+            if target.startswith('/dev/shm/'):
+                held.add(target[len('/dev/shm/'):].split(' ')[0])
+    return held
+
+
+def clean_shm(before: set[str]) -> list[str]:
+    """Remove segments absent from ``before`` that no live process maps or has open."""
+    new = shm_segments() - before
+    if not new:
+        return []
+    held = _segments_held_by_live_processes()
+    removed = []
+    for name in sorted(new - held):
+        try:
+            (SHM_DIR / name).unlink()
+            removed.append(name)
+        except OSError:
+            pass
+    return removed
+
+
+@dataclass
+class ManagedProcess:
+    """One console script running as a subprocess, its output going to two files."""
+
+    name: str
+    popen: subprocess.Popen
+    stdout_path: Path
+    stderr_path: Path
+    started: float = field(default_factory=time.monotonic)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def output(self) -> str:
+        """Everything the process wrote so far, stdout then stderr."""
+        text = ''
+        for path in (self.stdout_path, self.stderr_path):
+            try:
+                text += path.read_text(errors='replace')
+            except OSError:
+                pass
+        return text
+
+    def wait_for_output(self, pattern: str, timeout: float) -> re.Match | None:
+        """Wait until ``pattern`` (a regex) appears in the output; None on timeout or exit."""
+        deadline = time.monotonic() + timeout
+        regex = re.compile(pattern)
+        while True:
+            match = regex.search(self.output())
+            if match or time.monotonic() > deadline:
+                return match
+            if not self.alive():
+                return regex.search(self.output())
+            time.sleep(0.05)
+
+    def send(self, sig: int) -> None:
+        if self.alive():
+            self.popen.send_signal(sig)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        """Send ``sig``, wait up to ``timeout`` s, then SIGKILL; return the exit code."""
+        self.send(sig)
+        try:
+            return self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            return self.popen.wait(timeout=10.0)
+
+    def rss_kib(self) -> int | None:
+        """Resident set size now [KiB] from /proc/PID/status (None once it has exited)."""
+        try:
+            for line in Path(f'/proc/{self.pid}/status').read_text().splitlines():
+                if line.startswith('VmRSS:'):
+                    return int(line.split()[1])
+        except OSError:
+            return None
+        return None
+
+
+class ProcessHarness:
+    """Start, signal and reap console-script subprocesses of one test.
+
+    Use as a context manager; on exit every process still running gets SIGINT, then SIGKILL,
+    and the shared-memory segments the test left behind are removed.
+    """
+
+    def __init__(self, tmp_path: Path, domain_id: int | None = None) -> None:
+        self.tmp_path = Path(tmp_path)
+        self.domain_id = allocate_domain_id() if domain_id is None else domain_id
+        self.log_dir = self.tmp_path / 'ros_log'
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.processes: list[ManagedProcess] = []
+        self._shm_before = shm_segments()
+        self.removed_segments: list[str] = []
+        self._counts: dict[str, int] = {}
+
+    def env(self, extra: dict[str, str] | None = None) -> dict[str, str]:
+        """The environment for a subprocess: loopback, this test's domain, logs in tmp."""
+        env = dict(os.environ)
+        env.update({
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+            'ROS_DOMAIN_ID': str(self.domain_id),
+            'ROS_LOG_DIR': str(self.log_dir),
+            'PYTHONUNBUFFERED': '1',
+            'PATH': f'{VENV_BIN}{os.pathsep}{env.get("PATH", "")}',
+        })
+        env.pop('ROS_LOCALHOST_ONLY', None)
+        env.update(extra or {})
+        return env
+
+    def start(self, script: str, *args: str, ros_args: Iterable[str] = (),
+              params: dict[str, Any] | None = None,
+              params_files: Iterable[Path | str] = (),
+              extra_env: dict[str, str] | None = None) -> ManagedProcess:
+        """Start console script ``script`` with ``args`` and, after ``--ros-args``, the rest."""
+        count = self._counts.get(script, 0)
+        self._counts[script] = count + 1
+        label = script if count == 0 else f'{script}.{count}'
+        command = [str(script_path(script)), *args]
+        ros = list(ros_args)
+        for path in params_files:
+            ros += ['--params-file', str(path)]
+        for key, value in (params or {}).items():
+            ros += ['-p', f'{key}:={_param_text(value)}']
+        if ros:
+            command += ['--ros-args', *ros]
+        stdout_path = self.tmp_path / f'{label}.stdout'
+        stderr_path = self.tmp_path / f'{label}.stderr'
+        with open(stdout_path, 'wb') as out, open(stderr_path, 'wb') as err:
+            popen = subprocess.Popen(command, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                     env=self.env(extra_env), cwd=self.tmp_path)
+        process = ManagedProcess(label, popen, stdout_path, stderr_path)
+        self.processes.append(process)
+        return process
+
+    def outputs(self) -> str:
+        """All processes' output, labelled, for assertion messages."""
+        return '\n'.join(f'--- {p.name} (pid {p.pid}, rc {p.popen.poll()}) ---\n'
+                         f'{p.output()[-3000:]}' for p in self.processes)
+
+    def close(self) -> None:
+        for process in self.processes:
+            process.send(signal.SIGINT)
+        deadline = time.monotonic() + 5.0
+        for process in self.processes:
+            try:
+                process.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                process.popen.kill()
+        for process in self.processes:
+            try:
+                process.popen.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                pass
+        self.removed_segments = clean_shm(self._shm_before)
+
+    def __enter__(self) -> ProcessHarness:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _param_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_param_text(v) for v in value) + ']'
+    return str(value)
+
+
+@dataclass
+class Received:
+    """One message the observer got: wall-clock receive time [s, monotonic] and the message."""
+
+    time: float
+    message: Any
+
+
+class Observer:
+    """An rclpy node in the test process, on a private context in ``domain_id``, spun in a thread.
+
+    ``subscribe(topic, type)`` records every message with its receive time; ``publisher(...)``
+    gives publishers for injecting input. :meth:`close` shuts the executor down and joins the
+    thread, then the context.
+    """
+
+    def __init__(self, domain_id: int, name: str = 'fault_observer') -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self.messages: dict[str, list[Received]] = {}
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def subscribe(self, topic: str, msg_type: type, qos: Any = None,
+                  callback: Callable[[Any], None] | None = None) -> None:
+        """Record every message on ``topic`` (reliable depth 1000 unless ``qos`` is given)."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self.messages.setdefault(topic, [])
+        profile = qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+        def on_message(message: Any) -> None:
+            with self.lock:
+                self.messages[topic].append(Received(time.monotonic(), message))
+            if callback is not None:
+                callback(message)
+
+        self.node.create_subscription(msg_type, topic, on_message, profile)
+
+    def publisher(self, topic: str, msg_type: type, depth: int = 100) -> Any:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        return self.node.create_publisher(
+            msg_type, topic, QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE))
+
+    def received(self, topic: str, since: float = 0.0) -> list[Received]:
+        """A copy of what arrived on ``topic`` at or after monotonic time ``since``."""
+        with self.lock:
+            return [r for r in self.messages.get(topic, []) if r.time >= since]
+
+    def count(self, topic: str, since: float = 0.0) -> int:
+        return len(self.received(topic, since))
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float,
+                 poll: float = 0.05) -> bool:
+        """Poll ``predicate`` until it holds or ``timeout`` s pass; return whether it held."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(poll)
+        return predicate()
+
+    def wait_for_messages(self, topic: str, count: int = 1, timeout: float = 20.0,
+                          since: float = 0.0) -> bool:
+        return self.wait_for(lambda: self.count(topic, since) >= count, timeout)
+
+    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
+        """Call a service from the test thread (the executor thread completes the future)."""
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f'service {client.srv_name} not available after {timeout} s')
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            raise TimeoutError(f'no answer from {client.srv_name} within {timeout} s')
+        return future.result()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=10.0)
+        self.node.destroy_node()
+        if self.context.ok():
+            self._rclpy.shutdown(context=self.context)
+
+    def __enter__(self) -> Observer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def stamp_seconds(message: Any) -> float:
+    """``header.stamp`` of a stamped message [s]."""
+    return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+
+
+def read_bag(path: Path) -> dict[str, list[tuple[int, Any]]]:
+    """Every message of the bag at ``path`` (rosbags AnyReader): topic → [(log time ns, msg)].
+
+    Deserialises with the message definition's own reader, which tolerates Fast CDR's four
+    padding bytes after an empty last sequence (RUNTIME.md).
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    messages: dict[str, list[tuple[int, Any]]] = {}
+    with AnyReader([Path(path)], default_typestore=store) as reader:
+        for connection, log_time, raw in reader.messages():
+            msgdef = store.get_msgdef(connection.msgtype)
+            message = msgdef.deserialize_cdr_le(raw[4:], 0, msgdef.cls, store)[0]
+            messages.setdefault(connection.topic, []).append((log_time, message))
+    return messages
