@@ -1,0 +1,126 @@
+"""Parameters changed at run time over the rclpy parameter services, from a client in the test.
+
+Each node runs as its console script in a process of its own. A valid value takes effect
+(``get_parameters`` reads it back, and the behaviour changes where a topic shows it); an invalid
+one is refused with a reason and leaves the value as it was.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from process_harness import Observer, ProcessHarness, require_scripts
+
+pytestmark = pytest.mark.ros
+
+
+def _parameter_value(value: Any) -> Any:
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    if isinstance(value, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(value))
+
+
+class ParameterClient:
+    """``/<node>/set_parameters`` and ``/<node>/get_parameters`` called from the observer."""
+
+    def __init__(self, observer: Observer, node_name: str) -> None:
+        from rcl_interfaces.srv import GetParameters, SetParameters
+
+        self.observer = observer
+        self._set = observer.node.create_client(SetParameters, f'/{node_name}/set_parameters')
+        self._get = observer.node.create_client(GetParameters, f'/{node_name}/get_parameters')
+
+    def set(self, name: str, value: Any) -> tuple[bool, str]:
+        """Set one parameter; (successful, reason)."""
+        from rcl_interfaces.msg import Parameter
+        from rcl_interfaces.srv import SetParameters
+
+        request = SetParameters.Request(
+            parameters=[Parameter(name=name, value=_parameter_value(value))])
+        result = self.observer.call(self._set, request, timeout=20.0).results[0]
+        return result.successful, result.reason
+
+    def get(self, name: str) -> Any:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        response = self.observer.call(self._get, GetParameters.Request(names=[name]),
+                                      timeout=20.0)
+        return parameter_value_to_python(response.values[0])
+
+
+def check_refused(client: ParameterClient, name: str, bad_values: list[Any]) -> None:
+    """Every value in ``bad_values`` is refused with a reason; the parameter keeps its value."""
+    before = client.get(name)
+    for bad in bad_values:
+        successful, reason = client.set(name, bad)
+        assert not successful, f'{name}={bad!r} accepted'
+        assert reason.strip(), f'{name}={bad!r} refused without a reason'
+        assert client.get(name) == before, f'{name} changed by a refused {bad!r}'
+
+
+def labelled(message: Any) -> dict[str, float]:
+    names = message.layout.dim[0].label.split(',')
+    return dict(zip(names, message.data))
+
+
+def test_estimator_forgetting_factor_at_run_time(tmp_path: Path) -> None:
+    """λ in (0, 1]: 0.97 takes effect (diagnostics show it); 0, −0.5, 1.5, NaN are refused."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    require_scripts('mrls_estimator')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        estimator = harness.start('mrls_estimator', params={'forgetting': 'fixed',
+                                                            'forgetting_factor': 0.99})
+        observer.subscribe('mrls_diagnostics', Float64MultiArray)
+        states = observer.publisher('joint_states', JointState)
+        applied = observer.publisher('valve_applied', Float64)
+        client = ParameterClient(observer, 'mrls_estimator')
+        assert client.get('forgetting_factor') == pytest.approx(0.99), harness.outputs()
+
+        def feed(samples: int, start: int) -> None:
+            # A slow oscillation about 5 V: enough excitation to pass the dead zone.
+            for k in range(start, start + samples):
+                applied.publish(Float64(data=5.0 + 0.5 * math.sin(0.3 * k)))
+                message = JointState(name=['pam_joint'], position=[0.2 * math.sin(0.1 * k)],
+                                     velocity=[0.0], effort=[0.0])
+                message.header.stamp.sec, message.header.stamp.nanosec = 100 + k // 100, \
+                    (k % 100) * 10_000_000
+                states.publish(message)
+                time.sleep(0.01)
+
+        assert observer.wait_for(
+            lambda: observer.node.count_publishers('/mrls_diagnostics') > 0
+            and states.get_subscription_count() > 0 and applied.get_subscription_count() > 0,
+            timeout=20.0), harness.outputs()
+        feed(30, 0)
+        assert observer.wait_for_messages('mrls_diagnostics', 10, timeout=10.0), \
+            harness.outputs()
+        assert labelled(observer.received('mrls_diagnostics')[-1].message)['forgetting'] == \
+            pytest.approx(0.99)
+
+        successful, reason = client.set('forgetting_factor', 0.97)
+        assert successful, reason
+        assert client.get('forgetting_factor') == pytest.approx(0.97)
+        changed = time.monotonic()
+        feed(30, 30)
+        assert observer.wait_for_messages('mrls_diagnostics', 10, timeout=10.0, since=changed)
+        assert labelled(observer.received('mrls_diagnostics')[-1].message)['forgetting'] == \
+            pytest.approx(0.97)
+
+        check_refused(client, 'forgetting_factor', [0.0, -0.5, 1.5, float('nan')])
+        check_refused(client, 'forgetting', ['sometimes'])
+        check_refused(client, 'dead_zone', [-1e-3])
+        assert estimator.alive(), harness.outputs()
