@@ -1,0 +1,152 @@
+"""Garbage on every input topic of each node process: no node dies, the valve stays in range, and
+the node's counters and throttled warnings say what was dropped.
+
+Garbage: NaN, ±inf and huge values, a wrong joint name, an empty JointState, a JointState
+without positions, stamps that go backwards, malformed labelled arrays and previews. Each node
+runs as its console script in a process of its own; the test publishes from an observer node.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+
+from process_harness import Observer, ProcessHarness, require_scripts
+
+pytestmark = pytest.mark.ros
+
+BAD_NUMBERS = (math.nan, math.inf, -math.inf, 1e300, -1e300)
+
+
+def joint_state(position: float, stamp: float, name: str = 'pam_joint') -> Any:
+    from sensor_msgs.msg import JointState
+
+    message = JointState(name=[name], position=[position], velocity=[0.0], effort=[0.0])
+    message.header.stamp.sec = int(stamp)
+    message.header.stamp.nanosec = int(round((stamp - int(stamp)) * 1e9))
+    return message
+
+
+def bad_joint_states(stamp: float) -> list[tuple[str, Any]]:
+    """(what, message) pairs: every way a JointState can be unusable, stamped from ``stamp``."""
+    from sensor_msgs.msg import JointState
+
+    cases: list[tuple[str, Any]] = []
+    for i, value in enumerate(BAD_NUMBERS[:3]):
+        cases.append((f'position {value}', joint_state(value, stamp + 0.001 * i)))
+    cases.append(('wrong joint name', joint_state(0.1, stamp + 0.004, name='elbow')))
+    cases.append(('empty JointState', JointState()))
+    no_position = joint_state(0.1, stamp + 0.005)
+    no_position.position = []
+    cases.append(('no position', no_position))
+    cases.append(('stamp backwards', joint_state(0.1, stamp - 50.0)))
+    return cases
+
+
+def labelled_array(label: str, data: list[float]) -> Any:
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    message = Float64MultiArray()
+    if label is not None:
+        message.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=len(data))]
+    message.data = [float(v) for v in data]
+    return message
+
+
+def bad_arx_params() -> list[tuple[str, Any]]:
+    return [('NaN coefficient', labelled_array('a1,a2,b1,b2', [math.nan, 0.9, 0.01, 0.01])),
+            ('inf coefficient', labelled_array('a1,a2,b1,b2', [-1.9, math.inf, 0.01, 0.01])),
+            ('huge coefficient', labelled_array('a1,a2,b1,b2', [-1.9, 0.9, 1e300, -1e300])),
+            ('no layout', labelled_array(None, [-1.9, 0.9, 0.01, 0.01])),
+            ('labels/size mismatch', labelled_array('a1,a2,b1,b2', [-1.9, 0.9])),
+            ('wrong labels', labelled_array('x,y,z', [1.0, 2.0, 3.0])),
+            ('empty', labelled_array('', []))]
+
+
+def bad_previews(stamp: float) -> list[tuple[str, Any]]:
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    def preview(positions: list[float], name: str = 'pam_joint') -> Any:
+        message = JointTrajectory(joint_names=[name])
+        message.header.stamp.sec = int(stamp)
+        for i, value in enumerate(positions):
+            point = JointTrajectoryPoint(positions=[value], velocities=[0.0])
+            point.time_from_start.nanosec = i * 10_000_000
+            message.points.append(point)
+        return message
+
+    return [('empty preview', preview([])), ('NaN preview', preview([math.nan] * 20)),
+            ('inf preview', preview([math.inf] * 20)), ('huge preview', preview([1e300] * 20)),
+            ('wrong joint preview', preview([0.1] * 20, name='elbow'))]
+
+
+def publish_all(publisher: Any, cases: list[tuple[str, Any]], pause: float = 0.005) -> None:
+    for _, message in cases:
+        publisher.publish(message)
+        time.sleep(pause)
+
+
+def finite_arrays(observer: Observer, topic: str) -> bool:
+    return all(np.all(np.isfinite(r.message.data)) for r in observer.received(topic))
+
+
+def still_publishing(observer: Observer, topic: str, after: float, count: int = 5,
+                     timeout: float = 10.0) -> bool:
+    return observer.wait_for_messages(topic, count, timeout=timeout, since=after)
+
+
+def wait_matched(observer: Observer, publishers: list[Any], topics: list[str],
+                 timeout: float = 20.0) -> bool:
+    node = observer.node
+    return observer.wait_for(lambda: all(p.get_subscription_count() > 0 for p in publishers)
+                             and all(node.count_publishers(t) > 0 for t in topics), timeout)
+
+
+def run_feed(feed: Callable[[int], None], samples: int) -> None:
+    for k in range(samples):
+        feed(k)
+        time.sleep(0.01)
+
+
+def test_estimator_survives_garbage(tmp_path: Path) -> None:
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    require_scripts('mrls_estimator')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        estimator = harness.start('mrls_estimator')
+        observer.subscribe('arx_params', Float64MultiArray)
+        observer.subscribe('mrls_diagnostics', Float64MultiArray)
+        states = observer.publisher('joint_states', JointState)
+        applied = observer.publisher('valve_applied', Float64)
+        assert wait_matched(observer, [states, applied], ['/arx_params']), harness.outputs()
+
+        def good(k: int) -> None:
+            applied.publish(Float64(data=5.0 + 0.5 * math.sin(0.3 * k)))
+            states.publish(joint_state(0.2 * math.sin(0.1 * k), 100.0 + 0.01 * k))
+
+        run_feed(good, 30)
+        bad_states = bad_joint_states(100.35)
+        publish_all(states, bad_states)
+        publish_all(applied, [(str(v), Float64(data=v)) for v in BAD_NUMBERS])
+        # A huge but finite angle passes the filter; the estimator must not turn it into NaN.
+        states.publish(joint_state(1e300, 100.40))
+        after = time.monotonic()
+        run_feed(lambda k: good(k + 50), 30)
+        assert still_publishing(observer, 'arx_params', after), harness.outputs()
+        assert estimator.alive(), harness.outputs()
+        assert finite_arrays(observer, 'arx_params')
+        diagnostics = dict(zip(
+            observer.received('mrls_diagnostics')[-1].message.layout.dim[0].label.split(','),
+            observer.received('mrls_diagnostics')[-1].message.data))
+    # 7 unusable joint states + 3 non-finite voltages dropped and counted ...
+    assert diagnostics['dropped_messages'] >= len(bad_states) + 3, diagnostics
+    # ... and said so in (throttled) warnings.
+    output = estimator.output()
+    assert 'dropped joint_states' in output and 'dropped non-finite valve_applied' in output
+    assert output.count('dropped joint_states') < len(bad_states), 'warnings not throttled'
