@@ -1,0 +1,171 @@
+"""The ``trajectory_generator`` node: reference and its preview, or open-loop PRBS excitation."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Duration
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
+                                    check_config, make_trajectory, preview_times)
+from pam_sim.parameters import ConfigError, spec
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+                                prepare_ros_environment)
+
+__all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Timing and naming of the generator (the shape lives in :class:`TrajectoryConfig`)."""
+
+    joint_name: str = field(default='pam_joint', metadata=spec(
+        '', 'joint name in reference and preview messages'))
+    frame_id: str = field(default='pam_joint_link', metadata=spec(
+        '', 'frame id of the reference messages'))
+    sample_time: float = field(default=0.01, metadata=spec(
+        's', 'publishing period Ts of reference and preview (preview spacing)', 1e-4, 1.0))
+    preview_horizon: int = field(default=50, metadata=spec(
+        'samples', 'H: the preview holds r(t0 + i Ts), i = 0..H', 0, 1000))
+
+
+class TrajectoryGeneratorNode(Node):
+    """Publish ``reference`` + ``reference_preview`` every Ts, or PRBS on ``valve_command``.
+
+    Modes ``ladder``, ``sine``, ``step``, ``waypoints``: a timer on the node clock (simulation
+    time under ``use_sim_time``) publishes, for ``t0 = now()``, ``reference`` (JointState with
+    ``r(t0)``, ``ṙ(t0)``, stamped ``t0``) and ``reference_preview`` (JointTrajectory stamped
+    ``t0`` with points ``r(t0 + i·Ts)``, i = 0..H). Mode ``prbs``: for every ``joint_states``
+    sample stamped ``t_k`` it publishes ``valve_command = u_prbs(t_k)``, the voltage to hold over
+    ``[t_k, t_k+1)`` — open loop, one command per sample, so a lockstep simulator advances and
+    the run is deterministic for a seed. Shape parameters may be changed at run time; an
+    inconsistent set is refused with a reason.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('trajectory_generator', **kwargs)
+        self.generator = declare_config(self, GeneratorConfig())
+        self._shape = declare_config(self, TrajectoryConfig())
+        check_config(self._shape)
+        self._build()
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.reference_publisher = self.create_publisher(
+            JointState, Topics.REFERENCE, RELIABLE_QOS)
+        self.preview_publisher = self.create_publisher(
+            JointTrajectory, Topics.REFERENCE_PREVIEW, RELIABLE_QOS)
+        self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
+        self._reference = JointState(name=[self.generator.joint_name])
+        self._reference.header.frame_id = self.generator.frame_id
+        ts_ns = round(self.generator.sample_time * 1e9)
+        self._preview = JointTrajectory(joint_names=[self.generator.joint_name], points=[
+            JointTrajectoryPoint(time_from_start=Duration(
+                sec=(i * ts_ns) // 1_000_000_000, nanosec=(i * ts_ns) % 1_000_000_000))
+            for i in range(self.generator.preview_horizon + 1)])
+        self._preview.header.frame_id = self.generator.frame_id
+        self._timer = self.create_timer(self.generator.sample_time, self._on_timer)
+        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
+                                 SENSOR_QOS)
+        self.get_logger().info(
+            f'mode {self._shape.mode}: '
+            + ('PRBS on valve_command, one command per joint_states sample'
+               if self._shape.mode == 'prbs' else
+               f'reference + preview (H = {self.generator.preview_horizon}) every '
+               f'{self.generator.sample_time} s'))
+
+    @property
+    def shape(self) -> TrajectoryConfig:
+        """The trajectory configuration in force."""
+        return self._shape
+
+    def _build(self) -> None:
+        self.trajectory = make_trajectory(self._shape)
+        self.excitation = PrbsExcitation(self._shape)
+
+    def _on_timer(self) -> None:
+        if self._shape.mode == 'prbs':
+            return
+        stamp_ns = self.get_clock().now().nanoseconds
+        self.publish_reference(stamp_ns)
+
+    def publish_reference(self, stamp_ns: int) -> None:
+        """Publish the reference at ``t0 = stamp_ns`` and its preview over the horizon."""
+        t0 = stamp_ns / 1e9
+        times = preview_times(t0, self.generator.sample_time, self.generator.preview_horizon)
+        positions, velocities = self.trajectory.sample(times)
+        stamp = Time(nanoseconds=stamp_ns).to_msg()
+        self._reference.header.stamp = stamp
+        self._reference.position = [float(positions[0])]
+        self._reference.velocity = [float(velocities[0])]
+        self.reference_publisher.publish(self._reference)
+        self._preview.header.stamp = stamp
+        for point, position, velocity in zip(self._preview.points, positions.tolist(),
+                                             velocities.tolist()):
+            point.positions = [position]
+            point.velocities = [velocity]
+        self.preview_publisher.publish(self._preview)
+
+    def _on_joint_state(self, message: JointState) -> None:
+        if self._shape.mode != 'prbs':
+            return
+        t = message.header.stamp.sec + message.header.stamp.nanosec / 1e9
+        self.valve_publisher.publish(Float64(data=float(self.excitation.voltage(t))))
+
+    def _replaced(self, parameters: list[Parameter]) -> TrajectoryConfig:
+        names = {f.name for f in dataclasses.fields(TrajectoryConfig)}
+        changes = {p.name: (tuple(p.value) if isinstance(p.value, (list, tuple)) else p.value)
+                   for p in parameters if p.name in names}
+        return dataclasses.replace(self._shape, **changes)
+
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        generator_names = {f.name for f in dataclasses.fields(GeneratorConfig)}
+        fixed = [p.name for p in parameters if p.name in generator_names]
+        if fixed:
+            return SetParametersResult(
+                successful=False, reason=f'{", ".join(fixed)} can only be set at start')
+        try:
+            check_config(self._replaced(parameters))
+        except (ConfigError, TypeError) as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        self._shape = self._replaced(parameters)
+        self._build()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the generator until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
+    prepare_ros_environment()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TrajectoryGeneratorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (TrajectoryError, ConfigError, ValueError, ParameterException) as error:
+        print(f'trajectory_generator: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
