@@ -153,12 +153,12 @@ def _storage_path(path: Path) -> Path:
     if path.is_dir():
         if (path / 'metadata.yaml').is_file():
             return path
-        files = sorted(p for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
-        if len(files) == 1:
-            # A recording whose writer never closed has no metadata.yaml; read its one file.
-            return files[0]
-        raise BagError(path, 'not a rosbag2 bag (no metadata.yaml'
-                       + (f' and {len(files)} storage files)' if files else ')'))
+        files = sorted(p.name for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
+        if files:  # a recording whose writer never closed; its storage file may still be whole
+            raise BagError(path, f'not a complete rosbag2 bag: no metadata.yaml beside {files} '
+                                 '(recording not closed? `ros2 bag reindex` rebuilds it, or '
+                                 'pass the storage file itself)')
+        raise BagError(path, 'not a rosbag2 bag (no metadata.yaml)')
     if path.suffix not in STORAGE_SUFFIXES:
         raise BagError(path, 'not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 '
                              'file)')
@@ -235,9 +235,7 @@ def read_series(path: Path | str, output_topic: str, input_topic: str,
     except BagError:
         raise
     except Exception as err:  # rosbags raises many types on damaged files; name what it said
-        hint = '' if storage == path or storage.parent != path else (
-            f' (read {storage.name}: no metadata.yaml, was the recording not closed?)')
-        raise BagError(path, f'cannot read bag, damaged or truncated{hint} '
+        raise BagError(path, 'cannot read bag, damaged or truncated '
                              f'({type(err).__name__}: {err})') from None
     for topic, times in ((out_topic, out_t), (in_topic, in_t)):
         if not times:

@@ -257,8 +257,9 @@ def test_bad_bags_raise_bag_error(tmp_path: Path, storage: str, case: str) -> No
     assert '\n' not in str(info.value)
 
 
-def test_reads_the_one_storage_file_of_a_bag_without_metadata(tmp_path: Path) -> None:
-    # sqlite3 commits as it goes: a recorder killed before writing metadata.yaml leaves a .db3
+def test_bag_without_metadata_is_refused_with_a_hint(tmp_path: Path) -> None:
     bag, y, _ = lockstep_bag(tmp_path / 'bag', 'sqlite3')
     (bag / 'metadata.yaml').unlink()
-    np.testing.assert_array_equal(read_identification_data(bag).y, y)
+    with pytest.raises(BagError, match=r"no metadata.yaml beside \['bag.db3'\].*reindex"):
+        read_identification_data(bag)
+    np.testing.assert_array_equal(read_identification_data(bag / 'bag.db3').y, y)
