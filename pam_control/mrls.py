@@ -1,0 +1,353 @@
+"""Online ARX estimation: the paper's MRLS with adaptive directional forgetting (eqs. 13–20)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from pam_control.polynomials import roots_inside
+from pam_identify.arx import ArxModel
+from pam_sim.parameters import spec, validate
+
+__all__ = ['ENCODER_QUANTUM', 'MrlsConfig', 'EstimatorDiagnostics', 'MrlsEstimator']
+
+#: Samples beyond this magnitude are treated like NaN: their squares would overflow.
+MAX_ABS_SAMPLE = 1e150
+
+#: One encoder pulse of the joint (3600 pulses/rev, single edge) [rad].
+ENCODER_QUANTUM = 2.0 * math.pi / 3600.0
+
+
+@dataclass(frozen=True)
+class MrlsConfig:
+    """Settings of :class:`MrlsEstimator` (initial values after Bobál et al. 2005, §3.3)."""
+
+    forgetting: str = field(default='adaptive', metadata=spec(
+        '', "adaptive: Kulhavý's directional forgetting (eqs. 13–20); fixed: exponential "
+        'forgetting with forgetting_factor (the paper\'s 0.97 / 0.99 runs); none: plain RLS '
+        '(eqs. 11–12)', choices=('adaptive', 'fixed', 'none')))
+    forgetting_factor: float = field(default=0.99, metadata=spec(
+        '', 'exponential forgetting factor λ for forgetting=fixed', 0.5, 1.0))
+    rho: float = field(default=0.99, metadata=spec(
+        '', 'ρ of eq. 17 (adaptive forgetting)', 0.0, 1.0))
+    nu0: float = field(default=1e-6, metadata=spec(
+        '', 'initial ν of eq. 18 (adaptive forgetting)', 0.0, 1e6))
+    lambda0: float = field(default=1e-3, metadata=spec(
+        '', 'initial λ of eq. 20 (adaptive forgetting), in output unit squared', 0.0, 1e6,
+        exclusive_minimum=True))
+    phi0: float = field(default=1.0, metadata=spec(
+        '', 'initial forgetting coefficient φ of eq. 17', 0.0, 1.0, exclusive_minimum=True))
+    initial_covariance: float = field(default=1e3, metadata=spec(
+        '', 'C0 = initial_covariance·I when the initial model carries no covariance', 0.0, 1e12,
+        exclusive_minimum=True))
+    covariance_scale: float = field(default=1.0, metadata=spec(
+        '', "factor on the initial model's own covariance (its inv(ΦᵀΦ))", 0.0, 1e12,
+        exclusive_minimum=True))
+    max_covariance_trace: float = field(default=1e6, metadata=spec(
+        '', 'upper bound on trace(C); C is scaled down when it grows beyond it', 0.0, 1e15,
+        exclusive_minimum=True))
+    dead_zone: float = field(default=1.5 * ENCODER_QUANTUM, metadata=spec(
+        'rad', 'no update while |prediction error| <= dead_zone (encoder quantisation, '
+        '1 quantum = 2π/3600 rad)', 0.0, 1.0))
+    estimate_offset: bool = field(default=False, metadata=spec(
+        '', 'estimate the constant term c (regressor 1)'))
+    project_gain_sign: bool = field(default=True, metadata=spec(
+        '', "keep the sign of B(1) (the model's gain sign) of the initial model"))
+    max_prediction_error: float = field(default=1.0, metadata=spec(
+        'rad', 'a sample whose one-step prediction error exceeds this is an outlier and skipped',
+        0.0, 1e300, exclusive_minimum=True))
+    max_abs_parameter: float = field(default=1e6, metadata=spec(
+        '', 'an estimate with a coefficient beyond this magnitude has diverged and is reset',
+        0.0, 1e15, exclusive_minimum=True))
+    max_pole_radius: float = field(default=1.0, metadata=spec(
+        '', "keep A's roots (not AΔ's) inside this radius when the initial model has them there",
+        0.1, 2.0))
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass
+class EstimatorDiagnostics:
+    """What the estimator did so far (published on ``mrls_diagnostics``)."""
+
+    prediction_error: float     # output unit of the model (rad by default)
+    forgetting: float           # φ (adaptive) or λ (fixed) or 1
+    covariance_trace: float
+    lambda_: float              # λ_k of eq. 20
+    nu: float                   # ν_k of eq. 18
+    updates: int                # parameter updates done
+    skipped_nonfinite: int      # samples that were NaN or infinite
+    dead_zone_skips: int        # samples inside the dead zone
+    projections: int            # updates pulled back into the admissible region
+    resets: int                 # diverged estimates reset to the last good one
+    outlier_skips: int = 0      # samples with |prediction error| > max_prediction_error
+
+
+class MrlsEstimator:
+    """Recursive ARX estimator with the paper's MRLS (eqs. 13–20) and its protections.
+
+    Parameters
+    ----------
+    initial_model : ArxModel
+        Structure (orders, delay, integrator) and start estimate; its ``covariance`` (over
+        ``[a, b, (c)]``) is the initial ``C`` when given, else ``initial_covariance·I``.
+    config : MrlsConfig
+        Forgetting law and protections.
+
+    Notes
+    -----
+    Regressor of eq. 9, ``Φ_k = [-y_{k-1} .. -y_{k-na}, u_{k-d-1} .. u_{k-d-nb}, (1)]`` with
+    ``u`` the valve voltage minus ``input_offset``; for an integrator model the same with
+    ``Δy`` in place of ``y`` (the regression of ``A Δy = q^-d B u + c``).
+
+    Adaptive directional forgetting (Kulhavý 1987) in the form of Bobál, Böhm, Fessl, Macháček,
+    *Digital Self-tuning Controllers*, Springer 2005, §3.3 (eqs. 3.41–3.48), which is the
+    paper's eqs. 13–20 with its typos fixed: with ``ê = y_k − Θᵀ_{k−1} Φ_k`` and
+    ``ξ = Φᵀ C Φ`` (eq. 14),
+
+    .. math::
+
+        Θ_k = Θ_{k−1} + \\frac{C_{k−1} Φ_k}{1 + ξ} ê                                (13)
+
+        ε = φ_{k−1} − \\frac{1 − φ_{k−1}}{ξ}                                       (16)
+
+        C_k = C_{k−1} − \\frac{C_{k−1} Φ Φᵀ C_{k−1}}{ε^{-1} + ξ}                   (15)
+
+        λ_k = φ_{k−1} (λ_{k−1} + ê² / (1 + ξ)), \\quad ν_k = φ_{k−1}(ν_{k−1} + 1),
+        \\quad η = ê² / λ_k                                                        (18–20)
+
+        φ_k = 1 / \\{1 + (1 + ρ) [\\ln(1 + ξ) + ((ν_k + 1) η / (1 + ξ + η) − 1)
+        ξ / (1 + ξ)]\\}                                                            (17)
+
+    When ``ξ = 0`` (a zero regressor) eqs. 15–20 are skipped. Eq. 15 is evaluated as
+    ``C − ε/(φ(1 + ξ)) CΦΦᵀC`` (the same value, since ``(ε^{-1} + ξ) ε = φ(1 + ξ)``), which
+    needs no division by ``ε`` and keeps ``C`` positive definite for ``φ > 0``. ``C`` stays
+    exactly symmetric because it is only changed by symmetric rank-one terms and scalings;
+    its trace is capped at ``max_covariance_trace``.
+    """
+
+    def __init__(self, initial_model: ArxModel, config: MrlsConfig | None = None) -> None:
+        self.config = config if config is not None else MrlsConfig()
+        self._template = initial_model
+        self._with_offset = self.config.estimate_offset
+        self._na = initial_model.na
+        self._nb = initial_model.nb
+        self._delay = initial_model.delay
+        self._integrator = initial_model.integrator
+        self._input_offset = initial_model.input_offset
+        self._scale = 1.0 if initial_model.output_unit == 'rad' else math.degrees(1.0)
+        self._dead_zone = self.config.dead_zone * self._scale
+        self._max_error = self.config.max_prediction_error * self._scale
+        n = self._na + self._nb + (1 if self._with_offset else 0)
+        self._n = n
+        self._theta0 = initial_model.parameter_vector(self._with_offset)
+        self._covariance0 = self._initial_covariance(initial_model)
+        b_sum = float(np.sum(initial_model.b))
+        self._gain_sign = math.copysign(1.0, b_sum) if (
+            self.config.project_gain_sign and b_sum != 0.0) else 0.0
+        self._check_poles = roots_inside(initial_model.a_polynomial(),
+                                         self.config.max_pole_radius)
+        self.reset()
+
+    def _initial_covariance(self, model: ArxModel) -> np.ndarray:
+        identity = np.eye(self._n) * self.config.initial_covariance
+        if model.covariance is None:
+            return identity
+        given = np.asarray(model.covariance, dtype=float) * self.config.covariance_scale
+        m = self._na + self._nb
+        if given.shape == (self._n, self._n):
+            covariance = given.copy()
+        elif given.shape == (m + 1, m + 1) and not self._with_offset:
+            covariance = given[:m, :m].copy()
+        elif given.shape == (m, m) and self._with_offset:
+            covariance = identity
+            covariance[:m, :m] = given
+        else:
+            raise ValueError(f'initial model covariance has shape {given.shape}, expected '
+                             f'({self._n}, {self._n})')
+        if not np.all(np.isfinite(covariance)):
+            return identity
+        return 0.5 * (covariance + covariance.T)
+
+    def reset(self) -> None:
+        """Back to the initial model and covariance, with empty regressor history."""
+        self._theta = self._theta0.copy()
+        self._covariance = self._covariance0.copy()
+        self._trace = float(np.trace(self._covariance))
+        self._phi_f = self.config.phi0
+        self._lambda = self.config.lambda0
+        self._nu = self.config.nu0
+        self._good = (self._theta, self._covariance, self._trace, self._phi_f, self._lambda,
+                      self._nu)
+        # regressor: [-y or -Δy lags (na)] + [u lags (nb + delay)]; newest first.
+        self._y_lags = [math.nan] * self._na
+        self._u_lags = [math.nan] * (self._nb + self._delay)
+        self._y_last = math.nan
+        self._error = 0.0
+        self._updates = 0
+        self._skipped_nonfinite = 0
+        self._dead_zone_skips = 0
+        self._projections = 0
+        self._resets = 0
+        self._outlier_skips = 0
+        self._model_cache: ArxModel | None = None
+
+    # -- public interface ----------------------------------------------------------------------
+    def update(self, y: float, u: float) -> bool:
+        """Feed one sample; return True when the parameter estimate changed.
+
+        Parameters
+        ----------
+        y : float
+            Output at ``t_k`` [rad].
+        u : float
+            Valve voltage applied over ``[t_{k-1}, t_k)`` [V, absolute].
+
+        A NaN, infinite or absurd (``|value| >= 1e150``) sample is counted in
+        ``skipped_nonfinite``; estimation pauses until the regressor holds finite values again.
+        """
+        if not (abs(y) < MAX_ABS_SAMPLE and abs(u) < MAX_ABS_SAMPLE):
+            self._skipped_nonfinite += 1
+            y = y if abs(y) < MAX_ABS_SAMPLE else math.nan
+            u = u if abs(u) < MAX_ABS_SAMPLE else math.nan
+        y = y * self._scale
+        self._u_lags.insert(0, u - self._input_offset)
+        self._u_lags.pop()
+        if self._integrator:
+            target = y - self._y_last
+            self._y_last = y
+        else:
+            target = y
+        regressor = [-v for v in self._y_lags] + self._u_lags[self._delay:]
+        if self._with_offset:
+            regressor.append(1.0)
+        if self._na:
+            self._y_lags.insert(0, target)
+            self._y_lags.pop()
+        total = target + sum(regressor)
+        if not math.isfinite(total):
+            return False
+        return self._estimate(np.array(regressor), target)
+
+    @property
+    def model(self) -> ArxModel:
+        """The current estimate as an :class:`ArxModel` (covariance included)."""
+        if self._model_cache is None:
+            na, nb = self._na, self._nb
+            theta = self._theta
+            offset = float(theta[-1]) if self._with_offset else self._template.offset
+            self._model_cache = replace(
+                self._template, a=tuple(theta[:na]), b=tuple(theta[na:na + nb]),
+                offset=offset, covariance=self._covariance.copy())
+        return self._model_cache
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Current parameter vector ``[a1.., b1.., (c)]`` in the model's output unit."""
+        return self._theta.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Current covariance ``C``."""
+        return self._covariance.copy()
+
+    @property
+    def diagnostics(self) -> EstimatorDiagnostics:
+        """Counters and the forgetting state after the latest sample."""
+        if self.config.forgetting == 'adaptive':
+            forgetting = self._phi_f
+        elif self.config.forgetting == 'fixed':
+            forgetting = self.config.forgetting_factor
+        else:
+            forgetting = 1.0
+        return EstimatorDiagnostics(
+            prediction_error=self._error / self._scale, forgetting=forgetting,
+            covariance_trace=float(np.trace(self._covariance)), lambda_=self._lambda,
+            nu=self._nu, updates=self._updates, skipped_nonfinite=self._skipped_nonfinite,
+            dead_zone_skips=self._dead_zone_skips, projections=self._projections,
+            resets=self._resets, outlier_skips=self._outlier_skips)
+
+    # -- one recursive step ----------------------------------------------------------------------
+    def _estimate(self, phi: np.ndarray, target: float) -> bool:
+        theta = self._theta
+        covariance = self._covariance
+        error = target - float(theta @ phi)
+        self._error = error
+        if abs(error) <= self._dead_zone:
+            self._dead_zone_skips += 1
+            return False
+        if not abs(error) <= self._max_error:
+            self._outlier_skips += 1
+            return False
+        c_phi = covariance @ phi
+        xi = float(phi @ c_phi)
+        if not xi >= 0.0 or not math.isfinite(xi):
+            return self._reset_to_good()
+        mode = self.config.forgetting
+        if mode == 'adaptive':
+            new_theta = theta + c_phi * (error / (1.0 + xi))             # eq. 13
+            if xi > 0.0:
+                eta = error * error / self._lambda                       # eq. 19
+                nu = self._nu
+                phi_f = 1.0 / (1.0 + (1.0 + self.config.rho) * (         # eq. 17
+                    math.log1p(xi) + ((nu + 1.0) * eta / (1.0 + xi + eta) - 1.0)
+                    * xi / (1.0 + xi)))
+                epsilon = phi_f - (1.0 - phi_f) / xi                     # eq. 16
+                gain = epsilon / (phi_f * (1.0 + xi))                    # 1 / (1/ε + ξ), eq. 15
+                covariance = covariance - gain * np.outer(c_phi, c_phi)
+                self._trace -= gain * float(c_phi @ c_phi)
+                self._lambda = phi_f * (self._lambda + error * error / (1.0 + xi))  # eq. 20
+                self._nu = phi_f * (nu + 1.0)                            # eq. 18
+                self._phi_f = phi_f
+        else:
+            lam = self.config.forgetting_factor if mode == 'fixed' else 1.0
+            new_theta = theta + c_phi * (error / (lam + xi))             # eq. 11
+            gain = 1.0 / (lam + xi)
+            covariance = (covariance - gain * np.outer(c_phi, c_phi)) / lam   # eq. 12
+            self._trace = (self._trace - gain * float(c_phi @ c_phi)) / lam
+        if self._trace > self.config.max_covariance_trace:
+            covariance = covariance * (self.config.max_covariance_trace / self._trace)
+            self._trace = self.config.max_covariance_trace
+        if not (float(np.abs(new_theta).max()) < self.config.max_abs_parameter
+                and math.isfinite(self._trace)
+                and math.isfinite(float(covariance.sum())) and self._phi_f > 0.0
+                and math.isfinite(self._phi_f) and math.isfinite(self._lambda)):
+            return self._reset_to_good()
+        new_theta = self._project(theta, new_theta)
+        self._theta = new_theta
+        self._covariance = covariance
+        self._good = (new_theta, covariance, self._trace, self._phi_f, self._lambda, self._nu)
+        self._updates += 1
+        self._model_cache = None
+        return True
+
+    def _admissible(self, theta: np.ndarray) -> bool:
+        na, nb = self._na, self._nb
+        if self._gain_sign != 0.0 and not float(theta[na:na + nb].sum()) * self._gain_sign > 0:
+            return False
+        if self._check_poles:
+            return roots_inside([1.0, *theta[:na]], self.config.max_pole_radius)
+        return True
+
+    def _project(self, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+        """Pull ``new`` back towards ``old`` (halving the step) until it is admissible."""
+        if self._admissible(new):
+            return new
+        self._projections += 1
+        step = new - old
+        for _ in range(4):
+            step = 0.5 * step
+            candidate = old + step
+            if self._admissible(candidate):
+                return candidate
+        return old
+
+    def _reset_to_good(self) -> bool:
+        (self._theta, self._covariance, self._trace, self._phi_f, self._lambda,
+         self._nu) = self._good
+        self._resets += 1
+        self._model_cache = None
+        return False

@@ -1,0 +1,232 @@
+"""MRLS estimator: convergence, re-convergence, forgetting modes and every guard case."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pam_control.mrls import MrlsConfig, MrlsEstimator
+from pam_identify.arx import ArxModel
+
+TRUE_A = (-1.5, 0.7)
+TRUE_B = (0.5, 0.3)
+
+
+def prbs(n: int, rng: np.random.Generator, amplitude: float = 1.0, bit: int = 1) -> np.ndarray:
+    """A random binary sequence of ±amplitude with bits of ``bit`` samples."""
+    bits = rng.choice([-amplitude, amplitude], size=n // bit + 1)
+    return np.repeat(bits, bit)[:n]
+
+
+def simulate(a_of_k, b_of_k, u: np.ndarray, noise: float, rng: np.random.Generator,
+             delay: int = 0, offset: float = 0.0, integrator: bool = False) -> np.ndarray:
+    """The ARX difference equation (eq. 8) with equation noise; ``u`` is the deviation [V]."""
+    n = len(u)
+    y = np.zeros(n)
+    z = np.zeros(n)  # the regressed signal: y, or Δy with an integrator
+    for k in range(n):
+        a, b = a_of_k(k), b_of_k(k)
+        value = offset + noise * rng.standard_normal()
+        for i, ai in enumerate(a):
+            if k - 1 - i >= 0:
+                value -= ai * z[k - 1 - i]
+        for i, bi in enumerate(b):
+            if k - 1 - delay - i >= 0:
+                value += bi * u[k - 1 - delay - i]
+        z[k] = value
+        y[k] = value + (y[k - 1] if integrator and k else 0.0)
+    return y
+
+
+def feed(estimator: MrlsEstimator, u: np.ndarray, y: np.ndarray, record: bool = False):
+    """Feed samples; u[k] is held over [k, k+1), so y[k] is paired with u[k-1]."""
+    history = []
+    for k in range(1, len(y)):
+        estimator.update(float(y[k]), float(u[k - 1]) + 5.0)
+        if record:
+            history.append(estimator.theta)
+    return np.array(history)
+
+
+def start_model(**kwargs) -> ArxModel:
+    values = dict(a=(0.0, 0.0), b=(0.1, 0.1))
+    values.update(kwargs)
+    return ArxModel(**values)
+
+
+@pytest.mark.parametrize('forgetting', ['adaptive', 'fixed', 'none'])
+def test_converges_to_true_coefficients(forgetting: str) -> None:
+    rng = np.random.default_rng(1)
+    u = prbs(3000, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    estimator = MrlsEstimator(start_model(), MrlsConfig(
+        forgetting=forgetting, forgetting_factor=0.995, dead_zone=0.0))
+    feed(estimator, u, y)
+    np.testing.assert_allclose(estimator.theta, TRUE_A + TRUE_B, atol=0.01)
+    assert estimator.diagnostics.updates > 2900
+    assert estimator.model.a == pytest.approx(TRUE_A, abs=0.01)
+
+
+def test_adaptive_forgetting_reconverges_faster_than_none() -> None:
+    rng = np.random.default_rng(2)
+    change = 1500
+    new_b = (0.9, 0.1)
+    u = prbs(2500, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B if k < change else new_b, u, 0.01, rng)
+    truth_after = np.array(TRUE_A + new_b)
+    errors = {}
+    for forgetting in ('adaptive', 'none'):
+        estimator = MrlsEstimator(start_model(), MrlsConfig(forgetting=forgetting,
+                                                            dead_zone=0.0))
+        history = feed(estimator, u, y, record=True)
+        # samples after the change until every coefficient is within 0.02 of the new truth
+        err = np.max(np.abs(history[change:] - truth_after), axis=1)
+        within = np.flatnonzero(err > 0.02)
+        errors[forgetting] = (within[-1] + 1) if within.size else 0
+        assert np.all(np.isfinite(history))
+    assert errors['adaptive'] < 300, errors
+    assert errors['none'] > 3 * errors['adaptive'], errors
+
+
+@pytest.mark.parametrize('forgetting, tolerance', [('none', 2e-3), ('adaptive', 0.03)])
+def test_integrator_model_with_offset_and_delay(forgetting: str, tolerance: float) -> None:
+    rng = np.random.default_rng(3)
+    a, b, c = (-0.6, 0.1), (0.02, 0.05), 0.001
+    u = prbs(4000, rng, 0.2, bit=5)
+    y = simulate(lambda k: a, lambda k: b, u, 0.0005, rng, delay=1, offset=c, integrator=True)
+    estimator = MrlsEstimator(
+        start_model(b=(0.01, 0.01), delay=1, integrator=True),
+        MrlsConfig(forgetting=forgetting, dead_zone=0.0, estimate_offset=True,
+                   initial_covariance=1e4))
+    feed(estimator, u, y)
+    np.testing.assert_allclose(estimator.theta, a + b + (c,), atol=tolerance)
+    assert estimator.model.offset == pytest.approx(c, abs=tolerance / 4)
+    assert estimator.model.integrator and estimator.model.delay == 1
+
+
+def test_initial_covariance_taken_from_model() -> None:
+    covariance = np.diag([1.0, 2.0, 3.0, 4.0])
+    estimator = MrlsEstimator(start_model(covariance=covariance), MrlsConfig())
+    np.testing.assert_allclose(estimator.covariance, covariance)
+    plain = MrlsEstimator(start_model(), MrlsConfig(initial_covariance=50.0))
+    np.testing.assert_allclose(plain.covariance, 50.0 * np.eye(4))
+    with_offset = MrlsEstimator(start_model(covariance=covariance),
+                                MrlsConfig(estimate_offset=True, initial_covariance=7.0))
+    assert with_offset.covariance[4, 4] == 7.0
+    np.testing.assert_allclose(with_offset.covariance[:4, :4], covariance)
+
+
+def test_zero_regressor_skips_covariance_update() -> None:
+    """ξ = 0 (eq. 16 would divide by zero): no NaN, C unchanged."""
+    estimator = MrlsEstimator(start_model(), MrlsConfig(dead_zone=0.0))
+    before = estimator.covariance
+    for _ in range(5):
+        estimator.update(0.0, 5.0)
+    estimator.update(1.0, 5.0)   # error 1 with a zero regressor
+    assert np.all(np.isfinite(estimator.theta))
+    np.testing.assert_array_equal(estimator.covariance, before)
+    assert math.isfinite(estimator.diagnostics.forgetting)
+
+
+def test_nonfinite_samples_are_skipped_and_counted() -> None:
+    rng = np.random.default_rng(4)
+    u = prbs(600, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    y[100] = np.nan
+    y[200] = np.inf
+    u[300] = -np.inf
+    estimator = MrlsEstimator(start_model(), MrlsConfig(dead_zone=0.0))
+    feed(estimator, u, y)
+    diagnostics = estimator.diagnostics
+    assert diagnostics.skipped_nonfinite == 3
+    assert np.all(np.isfinite(estimator.theta)) and np.all(np.isfinite(estimator.covariance))
+    np.testing.assert_allclose(estimator.theta, TRUE_A + TRUE_B, atol=0.03)
+
+
+def test_outliers_are_skipped_and_the_estimate_kept() -> None:
+    rng = np.random.default_rng(5)
+    u = prbs(600, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    estimator = MrlsEstimator(start_model(), MrlsConfig(dead_zone=0.0))
+    feed(estimator, u[:300], y[:300])
+    good = estimator.theta
+    for value in (1e100, -1e100, 1e300, -1e308, 50.0):
+        estimator.update(value, 5.0)
+    np.testing.assert_array_equal(estimator.theta, good)
+    assert estimator.diagnostics.outlier_skips >= 1
+    assert estimator.diagnostics.skipped_nonfinite == 2
+    feed(estimator, u[300:], y[300:])
+    np.testing.assert_allclose(estimator.theta, TRUE_A + TRUE_B, atol=0.02)
+
+
+@pytest.mark.parametrize('forgetting', ['adaptive', 'fixed', 'none'])
+def test_huge_values_reset_to_last_good_estimate(forgetting: str) -> None:
+    """Without the outlier guard a jump beyond max_abs_parameter is undone; no NaN, no inf."""
+    rng = np.random.default_rng(5)
+    u = prbs(400, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    estimator = MrlsEstimator(start_model(), MrlsConfig(
+        forgetting=forgetting, dead_zone=0.0, max_prediction_error=1e300))
+    feed(estimator, u[:300], y[:300])
+    estimator.update(1e100, 5.0)
+    assert estimator.diagnostics.resets == 1
+    for value in (-1e100, 1e120, 1e300, -1e308, 1e100):
+        estimator.update(value, 5.0)
+    feed(estimator, u[300:], y[300:])
+    assert np.all(np.isfinite(estimator.theta)) and np.all(np.isfinite(estimator.covariance))
+    assert np.all(np.abs(estimator.theta) < 1e6)
+    assert math.isfinite(estimator.diagnostics.forgetting)
+
+
+def test_covariance_stays_symmetric_and_bounded_without_excitation() -> None:
+    estimator = MrlsEstimator(start_model(), MrlsConfig(
+        forgetting='fixed', forgetting_factor=0.9, dead_zone=0.0, max_covariance_trace=1e4))
+    rng = np.random.default_rng(6)
+    for k in range(2000):   # constant input: poor excitation, exponential forgetting winds up
+        estimator.update(float(rng.normal(0.0, 1e-3)), 5.0 + 1e-3)
+    covariance = estimator.covariance
+    np.testing.assert_array_equal(covariance, covariance.T)
+    assert np.trace(covariance) <= 1e4 * (1 + 1e-9)
+    assert np.all(np.linalg.eigvalsh(covariance) > -1e-9)
+
+
+def test_dead_zone_ignores_quantisation_noise() -> None:
+    quantum = 2 * math.pi / 3600
+    estimator = MrlsEstimator(start_model(integrator=True), MrlsConfig(dead_zone=2 * quantum))
+    rng = np.random.default_rng(7)
+    theta0 = estimator.theta
+    for k in range(500):  # a hold: the encoder flickers by one quantum
+        estimator.update(quantum * float(rng.integers(0, 2)), 5.0)
+    np.testing.assert_array_equal(estimator.theta, theta0)
+    assert estimator.diagnostics.dead_zone_skips >= 490
+    assert estimator.diagnostics.updates == 0
+
+
+def test_projection_keeps_gain_sign_and_stable_poles() -> None:
+    rng = np.random.default_rng(8)
+    u = prbs(1500, rng)
+    # data from a plant with the opposite gain sign
+    y = simulate(lambda k: (-0.5,), lambda k: (-0.4,), u, 0.01, rng)
+    estimator = MrlsEstimator(start_model(a=(-0.5,), b=(0.4,)), MrlsConfig(dead_zone=0.0))
+    feed(estimator, u, y)
+    assert estimator.diagnostics.projections > 0
+    assert estimator.theta[1] > 0
+    # data from an unstable plant: A's root must stay inside the unit circle
+    y = simulate(lambda k: (-1.05,), lambda k: (0.4,), u[:300], 0.01, rng)
+    estimator = MrlsEstimator(start_model(a=(-0.5,), b=(0.4,)), MrlsConfig(dead_zone=0.0))
+    feed(estimator, u[:300], y)
+    assert estimator.diagnostics.projections > 0
+    assert abs(estimator.theta[0]) < 1.0
+
+
+def test_degree_model_uses_rad_inputs() -> None:
+    """A model in degrees is fed in rad (REP-103) and estimated in degrees."""
+    rng = np.random.default_rng(9)
+    u = prbs(3000, rng)
+    y_deg = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    estimator = MrlsEstimator(start_model(output_unit='deg'), MrlsConfig(dead_zone=0.0))
+    feed(estimator, u, np.radians(y_deg))
+    np.testing.assert_allclose(estimator.theta, TRUE_A + TRUE_B, atol=0.01)
+    assert estimator.model.output_unit == 'deg'
