@@ -1,4 +1,4 @@
-"""Scenario schedules for the simulated joint: load torques and parameter changes at given times."""
+"""Scenario schedules for the simulated joint: load torques and parameter changes over time."""
 
 from __future__ import annotations
 
