@@ -1,0 +1,298 @@
+"""The ``mrls_estimator`` node: online ARX estimation (paper eqs. 13-20) over topics.
+
+A thin shell around :class:`pam_control.mrls.MrlsEstimator`: it pairs each ``joint_states``
+sample ``y(k)`` with the ``valve_applied`` voltage received before it (the voltage held over
+``[t_(k-1), t_k)``, the ARX regressor of eq. 8; ``msg_conventions.md`` "Timing"), feeds the pair
+to the estimator and publishes the estimate on ``arx_params`` and its health on
+``mrls_diagnostics``. The message helpers here (labelled ``Float64MultiArray``, ``model.*``
+parameters) are shared with ``mvc_controller``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from typing import Any, Sequence
+
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+from pam_control.mrls import MrlsConfig, MrlsEstimator
+from pam_identify.arx import ArxModel, ModelError
+from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+                                prepare_ros_environment, refuse_invalid)
+
+__all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
+           'read_labelled_array', 'model_to_message', 'model_from_message', 'JointSample',
+           'JointStateFilter', 'main']
+
+#: Initial model used when no model file is loaded (a one-time warning says so): a slow,
+#: stable second-order ARX, ``d = 0``, ``Ts = 0.01 s``, poles 0.9 and 0.95, gain 0.2 rad/V, with
+#: the configured ``initial_covariance``. It only seeds the estimate; load the model that
+#: ``pam_identify --out`` wrote for a sane start on the real joint (DESIGN.md).
+DEFAULT_INITIAL_MODEL = ArxModel(a=(-1.85, 0.855), b=(0.0005, 0.0005))
+
+_MODEL_KEYS = {
+    'a': 'a1..a_na of A(q^-1) = 1 + a1 q^-1 + ...',
+    'b': 'b1..b_nb of B(q^-1) = b1 q^-1 + ... [rad/V]',
+    'delay': 'extra dead time d [samples]',
+    'integrator': 'true: the model acts on the output increments (A Δy = q^-d B u + c)',
+    'offset': 'constant term c [rad per sample]',
+    'sample_time': 'sample period Ts of the model [s]',
+    'input_offset': 'valve voltage subtracted from the input, the closed centre [V]',
+    'output_unit': "unit of y: 'rad' or 'deg'",
+    'covariance': 'optional initial covariance, row-major n x n over [a, b, (c)]',
+}
+
+
+def declare_model(node: Node) -> ArxModel | None:
+    """Declare the ``model.*`` parameters of a model file; return the model, or None if unset.
+
+    Raises
+    ------
+    ModelError
+        When some ``model.*`` keys are given but they do not make a valid model.
+    """
+    values: dict[str, Any] = {}
+    for key, text in _MODEL_KEYS.items():
+        name = f'{MODEL_PARAMETER_PREFIX}.{key}'
+        descriptor = ParameterDescriptor(
+            name=name, description=f'model file (pam_identify --out): {text}',
+            dynamic_typing=True, read_only=True)
+        declared = node.declare_parameter(name, None, descriptor)
+        if declared.type_ != Parameter.Type.NOT_SET:
+            values[key] = declared.value
+    if not values:
+        return None
+    return model_from_parameters(values)
+
+
+def labelled_array(names: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
+    """A ``Float64MultiArray`` whose ``layout.dim[0].label`` is the comma-separated names."""
+    message = Float64MultiArray()
+    message.layout.dim = [MultiArrayDimension(label=','.join(names), size=len(values),
+                                              stride=len(values))]
+    message.data = [float(v) for v in values]
+    return message
+
+
+def read_labelled_array(message: Float64MultiArray) -> dict[str, float]:
+    """The name → value mapping of a labelled array; raises :class:`ModelError` if malformed."""
+    if not message.layout.dim:
+        raise ModelError('labelled array has no layout.dim[0].label')
+    names = [name.strip() for name in message.layout.dim[0].label.split(',')]
+    data = list(message.data)
+    if len(names) != len(data) or len(set(names)) != len(names):
+        raise ModelError(f'labels {names} do not match {len(data)} values')
+    return dict(zip(names, data))
+
+
+def model_to_message(model: ArxModel, with_offset: bool) -> Float64MultiArray:
+    """``arx_params``: ``data = [a1..a_na, b1..b_nb, (c)]`` labelled ``a1,a2,b1,b2(,c)``."""
+    return labelled_array(model.parameter_names(with_offset),
+                          model.parameter_vector(with_offset))
+
+
+def model_from_message(message: Float64MultiArray, template: ArxModel) -> ArxModel:
+    """Rebuild a model from ``arx_params`` with the structure (d, Δ, Ts, units) of ``template``.
+
+    The orders ``na``, ``nb`` and the presence of ``c`` come from the labels; a label set that is
+    not ``a1..a_na, b1..b_nb[, c]`` in that order, or a non-finite value, raises ModelError.
+    """
+    values = read_labelled_array(message)
+    names = list(values)
+    na = sum(1 for name in names if name.startswith('a'))
+    nb = sum(1 for name in names if name.startswith('b'))
+    with_offset = 'c' in values
+    expected = ([f'a{i + 1}' for i in range(na)] + [f'b{i + 1}' for i in range(nb)]
+                + (['c'] if with_offset else []))
+    if names != expected or nb < 1:
+        raise ModelError(f'arx_params labels {",".join(names)} are not a1..,b1..(,c)')
+    a = tuple(values[f'a{i + 1}'] for i in range(na))
+    b = tuple(values[f'b{i + 1}'] for i in range(nb))
+    offset = values['c'] if with_offset else template.offset
+    return dataclasses.replace(template, a=a, b=b, offset=offset, covariance=None)
+
+
+@dataclasses.dataclass(frozen=True)
+class JointSample:
+    """One accepted joint state: time [s], angle [rad], angular velocity [rad/s]."""
+
+    time: float
+    position: float
+    velocity: float
+
+
+class JointStateFilter:
+    """Accepts well-formed ``JointState`` samples of one joint in time order, counts the rest."""
+
+    def __init__(self, joint_name: str) -> None:
+        self.joint_name = joint_name
+        self.last_time = -math.inf
+        self.dropped = 0
+
+    def accept(self, message: JointState) -> tuple[JointSample | None, str]:
+        """The sample, or None and the reason it was dropped (counted in ``dropped``)."""
+        sample, reason = self._parse(message)
+        if sample is None:
+            self.dropped += 1
+        else:
+            self.last_time = sample.time
+        return sample, reason
+
+    def _parse(self, message: JointState) -> tuple[JointSample | None, str]:
+        if self.joint_name not in message.name:
+            return None, f'no joint {self.joint_name!r} in {list(message.name)}'
+        index = list(message.name).index(self.joint_name)
+        if index >= len(message.position):
+            return None, f'joint state without a position for {self.joint_name!r}'
+        position = float(message.position[index])
+        velocity = (float(message.velocity[index]) if index < len(message.velocity)
+                    else 0.0)
+        if not math.isfinite(position):
+            return None, f'non-finite position {position!r}'
+        if not math.isfinite(velocity):
+            velocity = 0.0
+        time = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        if time <= self.last_time:
+            return None, f'stamp {time:.6f} s not after the last one {self.last_time:.6f} s'
+        return JointSample(time, position, velocity), ''
+
+
+class MrlsEstimatorNode(Node):
+    """Online MRLS estimation of the joint's ARX model from ``joint_states`` and ``valve_applied``.
+
+    Parameters
+    ----------
+    **kwargs
+        Forwarded to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    ValueError
+        A parameter outside its range, or a malformed model file, at start.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('mrls_estimator', **kwargs)
+        self.declare_parameter('joint_name', 'pam_joint', ParameterDescriptor(
+            description='name of the joint in JointState.name to estimate', read_only=True))
+        self._config = declare_config(self, MrlsConfig())
+        model = declare_model(self)
+        if model is None:
+            self.get_logger().warning(
+                'no model file loaded (model.a, model.b unset): starting from the default '
+                f'initial model a={DEFAULT_INITIAL_MODEL.a}, b={DEFAULT_INITIAL_MODEL.b}, d=0, '
+                'Ts=0.01 s; pass --params-file <model.yaml> written by pam_identify --out')
+            model = DEFAULT_INITIAL_MODEL
+        self._initial_model = model
+        self._estimator = MrlsEstimator(model, self._config)
+        self._joint = JointStateFilter(self.get_parameter('joint_name').value)
+        self._last_voltage: float | None = None
+        self._voltages_since_sample = 0
+        self.dropped_inputs = 0
+        self.unpaired_samples = 0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # valve_applied first: when both are ready in one wait, the older voltage is taken first.
+        self.create_subscription(Float64, Topics.VALVE_APPLIED, self._on_valve_applied,
+                                 RELIABLE_QOS)
+        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
+                                 SENSOR_QOS)
+        self._params_pub = self.create_publisher(Float64MultiArray, Topics.ARX_PARAMS,
+                                                 RELIABLE_QOS)
+        self._diagnostics_pub = self.create_publisher(
+            Float64MultiArray, Topics.ESTIMATOR_DIAGNOSTICS, RELIABLE_QOS)
+
+    @property
+    def estimator(self) -> MrlsEstimator:
+        """The estimator core (for tests and in-process tools)."""
+        return self._estimator
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        result = refuse_invalid(MrlsConfig)(parameters)
+        if not result.successful:
+            return result
+        names = {f.name for f in dataclasses.fields(MrlsConfig)}
+        changes = {p.name: p.value for p in parameters if p.name in names}
+        if not changes:
+            return result
+        try:
+            config = dataclasses.replace(self._config, **changes)
+            # Restart from the current estimate (and its covariance) with the new settings.
+            estimator = MrlsEstimator(self._estimator.model, config)
+        except (ValueError, TypeError) as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        self._config, self._estimator = config, estimator
+        self.get_logger().info(f'estimator settings changed: {changes}')
+        return result
+
+    def _on_valve_applied(self, message: Float64) -> None:
+        voltage = float(message.data)
+        if not math.isfinite(voltage):
+            self.dropped_inputs += 1
+            self.get_logger().warning(f'dropped non-finite valve_applied {voltage!r}',
+                                      throttle_duration_sec=5.0)
+            return
+        self._last_voltage = voltage
+        self._voltages_since_sample += 1
+
+    def _on_joint_state(self, message: JointState) -> None:
+        sample, reason = self._joint.accept(message)
+        if sample is None:
+            self.get_logger().warning(f'dropped joint_states: {reason}',
+                                      throttle_duration_sec=5.0)
+            return
+        if self._last_voltage is None:
+            self.unpaired_samples += 1
+            self._publish()
+            return
+        if self._voltages_since_sample != 1:
+            # joint_sim publishes one valve_applied per period; none or several since the last
+            # sample (a lost or reordered message) make the eq. 8 pairing a guess: the voltage
+            # held last. Counted, so a bad link shows in the diagnostics.
+            self.unpaired_samples += 1
+        self._voltages_since_sample = 0
+        self._estimator.update(sample.position, self._last_voltage)
+        self._publish()
+
+    def _publish(self) -> None:
+        self._params_pub.publish(model_to_message(self._estimator.model,
+                                                  self._config.estimate_offset))
+        names, values = [], []
+        for item in dataclasses.fields(self._estimator.diagnostics):
+            value = getattr(self._estimator.diagnostics, item.name)
+            if isinstance(value, (bool, int, float)):
+                names.append(item.name.rstrip('_'))
+                values.append(float(value))
+        names += ['dropped_messages', 'unpaired_samples']
+        values += [float(self._joint.dropped + self.dropped_inputs),
+                   float(self.unpaired_samples)]
+        self._diagnostics_pub.publish(labelled_array(names, values))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the ``mrls_estimator`` node until Ctrl-C or shutdown (ros2/demos talker style)."""
+    prepare_ros_environment()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = MrlsEstimatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as err:
+        print(f'mrls_estimator: bad parameter: {err}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,323 @@
+"""The ``mrls_estimator`` node over real DDS: fed by an ARX plant, it recovers the plant.
+
+A test-side node steps a known ARX plant in lockstep with the estimator: it publishes
+``joint_states`` (y(k)), waits for the estimator's ``arx_params`` answer, then publishes
+``valve_applied`` (the PRBS voltage u(k) held over the next period) and steps the plant, the
+order joint_sim uses (msg_conventions.md "Timing").
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any, Callable, Iterator
+
+import numpy as np
+import pytest
+
+from pam_identify.arx import ArxModel
+
+pytestmark = pytest.mark.ros
+
+TS = 0.01  # s
+TRUTH = ArxModel(a=(-1.5, 0.7), b=(0.05, 0.03), delay=1)   # poles |z| = 0.84, gain 0.4 rad/V
+
+
+class ArxStepper:
+    """The difference equation of eq. 8 stepped one sample at a time, plus output noise."""
+
+    def __init__(self, model: ArxModel, noise_std: float, seed: int) -> None:
+        self.model = model
+        self._rng = np.random.default_rng(seed)
+        self._noise_std = noise_std
+        self._y = [0.0] * model.na                     # y(k-1), y(k-2), ... (true)
+        self._u = [0.0] * (model.delay + model.nb)     # u(k-1), u(k-2), ... (deviation)
+        self.true_output = model.offset       # y(0) with everything before at rest
+
+    def measured(self) -> float:
+        """y(k) as the encoder would report it [rad]."""
+        return self.true_output + self._noise_std * float(self._rng.standard_normal())
+
+    def step(self, voltage: float) -> None:
+        """Hold ``voltage`` [V] over [t_k, t_k+1) and advance to y(k+1)."""
+        self._u.insert(0, voltage - self.model.input_offset)
+        self._u.pop()
+        self._y.insert(0, self.true_output)
+        self._y.pop()
+        lagged = self._u[self.model.delay:]
+        self.true_output = (-float(np.dot(self.model.a, self._y))
+                            + float(np.dot(self.model.b, lagged)) + self.model.offset)
+
+
+def prbs(samples: int, bit_samples: int, amplitude: float, seed: int) -> np.ndarray:
+    """Random binary ±amplitude around 5 V, each bit held ``bit_samples`` [V]."""
+    bits = np.random.default_rng(seed).integers(0, 2, samples // bit_samples + 1)
+    return 5.0 + amplitude * np.repeat(2.0 * bits - 1.0, bit_samples)[:samples]
+
+
+def test_stepper_matches_arx_simulate() -> None:
+    """The test plant is the shared ArxModel: same outputs as ``simulate`` for the same input."""
+    model = ArxModel(a=(-1.5, 0.7), b=(0.05, 0.03), delay=1, offset=0.002)
+    stepper = ArxStepper(model, 0.0, 0)
+    voltages = prbs(200, 3, 0.5, 1)
+    outputs = []
+    for voltage in voltages:
+        outputs.append(stepper.true_output)
+        stepper.step(voltage)
+    expected = model.simulate(voltages - 5.0)
+    # simulate's y(k) includes the input at k through q^-(d+1): the same lag as the stepper.
+    np.testing.assert_allclose(outputs, expected, atol=1e-12)
+
+
+def joint_state(position: float, time_s: float, name: str = 'pam_joint') -> Any:
+    from sensor_msgs.msg import JointState
+
+    message = JointState(name=[name], position=[position], velocity=[0.0], effort=[0.0])
+    message.header.stamp.sec = int(time_s)
+    message.header.stamp.nanosec = int(round((time_s - int(time_s)) * 1e9))
+    return message
+
+
+def labelled(message: Any) -> dict[str, float]:
+    return dict(zip(message.layout.dim[0].label.split(','), message.data))
+
+
+class Spinner:
+    """Nodes on a SingleThreadedExecutor spun in a thread; stopped and joined on exit."""
+
+    def __init__(self, context: Any, *nodes: Any) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+
+    def __enter__(self) -> Spinner:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.executor.shutdown()
+        self._thread.join(timeout=10.0)
+        for node in list(self.executor.get_nodes()):
+            node.destroy_node()
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.001)
+    return predicate()
+
+
+class PlantSide:
+    """The test side of the loop: publishers of joint_states / valve_applied, a recorder."""
+
+    def __init__(self, context: Any) -> None:
+        from rclpy.node import Node
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64, Float64MultiArray
+
+        from pam_sim.ros_common import RELIABLE_QOS
+
+        self.node = Node('plant_side', context=context)
+        self.states = self.node.create_publisher(JointState, 'joint_states', RELIABLE_QOS)
+        self.applied = self.node.create_publisher(Float64, 'valve_applied', RELIABLE_QOS)
+        self.params: list[Any] = []
+        self.diagnostics: list[Any] = []
+        self._lock = threading.Lock()
+        self.node.create_subscription(Float64MultiArray, 'arx_params', self._keep(self.params),
+                                      RELIABLE_QOS)
+        self.node.create_subscription(Float64MultiArray, 'mrls_diagnostics',
+                                      self._keep(self.diagnostics), RELIABLE_QOS)
+
+    def _keep(self, store: list[Any]) -> Callable[[Any], None]:
+        def callback(message: Any) -> None:
+            with self._lock:
+                store.append(message)
+        return callback
+
+    def matched(self) -> bool:
+        return (self.states.get_subscription_count() > 0
+                and self.applied.get_subscription_count() > 0
+                and self.node.count_publishers('arx_params') > 0
+                and self.node.count_publishers('mrls_diagnostics') > 0)
+
+    def exchange(self, position: float, time_s: float, voltage: float | None = None,
+                 timeout: float = 2.0) -> Any:
+        """Publish y(k), wait for the estimator's answer, then publish u(k); the answer."""
+        count = len(self.params)
+        self.states.publish(joint_state(position, time_s))
+        assert wait_for(lambda: len(self.params) > count, timeout), f'no answer at {time_s} s'
+        if voltage is not None:
+            from std_msgs.msg import Float64
+
+            self.applied.publish(Float64(data=float(voltage)))
+        return self.params[-1]
+
+
+def make_estimator(context: Any, overrides: dict[str, Any]) -> Any:
+    from rclpy.parameter import Parameter
+
+    from pam_control.estimator_node import MrlsEstimatorNode
+
+    return MrlsEstimatorNode(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in overrides.items()])
+
+
+@pytest.fixture
+def loop(ros_context: Any) -> Iterator[Callable[..., tuple[Any, PlantSide]]]:
+    started: list[Spinner] = []
+
+    def start(overrides: dict[str, Any]) -> tuple[Any, PlantSide]:
+        estimator = make_estimator(ros_context, overrides)
+        plant = PlantSide(ros_context)
+        spinner = Spinner(ros_context, estimator, plant.node)
+        started.append(spinner.__enter__())
+        assert wait_for(plant.matched, 20.0), 'estimator and plant side did not match'
+        return estimator, plant
+
+    yield start
+    for spinner in started:
+        spinner.__exit__()
+
+
+START = {'model.a': [-1.0, 0.2], 'model.b': [0.1, 0.0], 'model.delay': 1,
+         'model.sample_time': TS, 'dead_zone': 0.0, 'initial_covariance': 100.0}
+
+
+@pytest.mark.parametrize('estimate_offset, offset', [(False, 0.0), (True, 0.004)],
+                         ids=['a1,a2,b1,b2', 'a1,a2,b1,b2,c'])
+def test_estimator_fed_by_arx_plant_recovers_it(loop: Any, estimate_offset: bool,
+                                                offset: float) -> None:
+    """PRBS ±0.5 V (30 ms bits), 1e-4 rad output noise, 1500 samples over topics: every
+    coefficient within 2 % of the truth, labels in the contract's order."""
+    truth = ArxModel(a=TRUTH.a, b=TRUTH.b, delay=TRUTH.delay, offset=offset)
+    estimator, plant = loop({**START, 'estimate_offset': estimate_offset})
+    stepper = ArxStepper(truth, noise_std=1e-4, seed=3)
+    voltages = prbs(1500, 3, 0.5, seed=4)
+    for k, voltage in enumerate(voltages):
+        answer = plant.exchange(stepper.measured(), 50.0 + k * TS, voltage)
+        stepper.step(voltage)
+    estimate = labelled(answer)
+    names = truth.parameter_names(estimate_offset)
+    assert list(estimate) == names
+    assert answer.layout.dim[0].size == len(names)
+    for name, true_value in zip(names, truth.parameter_vector(estimate_offset)):
+        assert estimate[name] == pytest.approx(true_value, rel=0.02), (name, estimate)
+    diagnostics = labelled(plant.diagnostics[-1])
+    assert diagnostics['updates'] > 1000
+    assert diagnostics['dropped_messages'] == 0
+    # Only the first sample has no voltage before it; lockstep leaves nothing else unpaired.
+    assert diagnostics['unpaired_samples'] == 1, diagnostics
+    assert abs(diagnostics['prediction_error']) < 1e-3
+    # The data shrank C below its start, 100·I over 4 (5) parameters.
+    assert 0.0 < diagnostics['covariance_trace'] < 100.0 * len(names), diagnostics
+
+
+def test_bad_messages_dropped_counted_and_estimate_kept(loop: Any) -> None:
+    """NaN / inf angles, a wrong joint name, an empty JointState, an old stamp and a NaN voltage
+    are dropped and counted; the node answers the next good sample with a finite estimate."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    estimator, plant = loop(dict(START))
+    plant.exchange(0.0, 10.0, 5.5)
+    plant.exchange(0.01, 10.01, 5.5)
+    bad = [joint_state(math.nan, 10.02), joint_state(math.inf, 10.03),
+           joint_state(0.0, 10.04, name='other_joint'), JointState(),
+           joint_state(0.0, 9.0)]
+    for message in bad:
+        plant.states.publish(message)
+    plant.applied.publish(Float64(data=math.nan))
+    assert wait_for(lambda: estimator._joint.dropped == len(bad)
+                    and estimator.dropped_inputs == 1, 5.0)
+    answer = plant.exchange(0.02, 10.05, 5.5)
+    assert np.all(np.isfinite(answer.data)) and list(answer.data) != []
+    diagnostics = labelled(plant.diagnostics[-1])
+    assert diagnostics['dropped_messages'] == len(bad) + 1
+    assert diagnostics['skipped_nonfinite'] == 0       # nothing bad reached the core
+
+
+def test_without_model_file_warns_once_and_starts_from_default(ros_context: Any,
+                                                               capfd: Any) -> None:
+    from pam_control.estimator_node import DEFAULT_INITIAL_MODEL
+
+    estimator = make_estimator(ros_context, {})
+    try:
+        assert estimator.estimator.model.a == DEFAULT_INITIAL_MODEL.a
+        assert estimator.estimator.model.b == DEFAULT_INITIAL_MODEL.b
+    finally:
+        estimator.destroy_node()
+    assert capfd.readouterr().err.count('no model file loaded') == 1
+
+
+@pytest.mark.parametrize('overrides, fragment', [
+    ({'forgetting_factor': 0.2}, 'forgetting_factor'),
+    ({'forgetting': 'sometimes'}, 'forgetting'),
+    ({'model.a': [-1.5, 0.7]}, "'b'"),
+], ids=['lambda-out-of-range', 'unknown-forgetting', 'model-without-b'])
+def test_bad_parameter_at_start_exits_2(overrides: dict[str, Any], fragment: str,
+                                        capfd: Any) -> None:
+    from pam_control.estimator_node import main
+
+    args = ['--ros-args']
+    for name, value in overrides.items():
+        args += ['-p', f'{name}:={value}']
+    assert main(args) == 2
+    assert fragment in capfd.readouterr().err
+
+
+def test_runtime_parameter_change(loop: Any) -> None:
+    """A valid λ takes effect (diagnostics show it); λ outside (0, 1] is refused, with a reason,
+    and leaves the estimator as it was."""
+    from rclpy.parameter import Parameter
+
+    estimator, plant = loop({**START, 'forgetting': 'fixed', 'forgetting_factor': 0.99})
+    plant.exchange(0.0, 1.0, 5.5)
+    core = estimator.estimator
+    result = estimator.set_parameters([Parameter('forgetting_factor', value=0.97)])[0]
+    assert result.successful, result.reason
+    plant.exchange(0.0, 1.01, 5.5)
+    assert labelled(plant.diagnostics[-1])['forgetting'] == pytest.approx(0.97)
+    core = estimator.estimator
+    for bad in (0.0, -0.5, 1.5):
+        result = estimator.set_parameters([Parameter('forgetting_factor', value=bad)])[0]
+        assert not result.successful and result.reason
+        assert estimator.get_parameter('forgetting_factor').value == pytest.approx(0.97)
+        assert estimator.estimator is core
+    result = estimator.set_parameters([Parameter('forgetting', value='sometimes')])[0]
+    assert not result.successful and 'forgetting' in result.reason
+
+
+def test_params_file_loads_and_names_only_declared_parameters(tmp_path: Any) -> None:
+    """``params/mrls_estimator.yaml`` loads with ``--params-file`` (namespaced too) and every
+    value in it is a declared parameter holding that value."""
+    from pathlib import Path
+
+    import rclpy
+    import yaml
+    from rclpy.context import Context
+
+    from pam_control.estimator_node import MrlsEstimatorNode
+
+    path = Path(__file__).resolve().parents[1] / 'params' / 'mrls_estimator.yaml'
+    (section,) = yaml.safe_load(path.read_text()).values()
+    values = dict(section['ros__parameters'])
+    values['forgetting_factor'] = 0.95          # not the default: shows the file is applied
+    edited = tmp_path / 'mrls_estimator.yaml'
+    edited.write_text(yaml.safe_dump({'/**/mrls_estimator': {'ros__parameters': values}}))
+    context = Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file', str(edited),
+                                      '-r', '__ns:=/pam'])
+    try:
+        node = MrlsEstimatorNode(context=context)
+        for name, value in values.items():
+            assert node.get_parameter(name).value == pytest.approx(value), name
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
