@@ -40,6 +40,9 @@ class GeneratorConfig:
         's', 'publishing period Ts of reference and preview (preview spacing)', 1e-4, 1.0))
     preview_horizon: int = field(default=50, metadata=spec(
         'samples', 'H: the preview holds r(t0 + i Ts), i = 0..H', 0, 1000))
+    preview_decimation: int = field(default=1, metadata=spec(
+        'periods', 'publish the preview every n-th period (1: every Ts); a consumer indexing '
+        'it by time sees the same reference while H - n + 1 covers its horizon', 1, 1000))
 
 
 class TrajectoryGeneratorNode(Node):
@@ -76,6 +79,7 @@ class TrajectoryGeneratorNode(Node):
                 sec=(i * ts_ns) // 1_000_000_000, nanosec=(i * ts_ns) % 1_000_000_000))
             for i in range(self.generator.preview_horizon + 1)])
         self._preview.header.frame_id = self.generator.frame_id
+        self._periods = 0
         self._timer = self.create_timer(self.generator.sample_time, self._on_timer)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS)
@@ -102,7 +106,7 @@ class TrajectoryGeneratorNode(Node):
         self.publish_reference(stamp_ns)
 
     def publish_reference(self, stamp_ns: int) -> None:
-        """Publish the reference at ``t0 = stamp_ns`` and its preview over the horizon."""
+        """Publish the reference at ``t0 = stamp_ns`` and (every n-th call) its preview."""
         t0 = stamp_ns / 1e9
         times = preview_times(t0, self.generator.sample_time, self.generator.preview_horizon)
         positions, velocities = self.trajectory.sample(times)
@@ -111,6 +115,9 @@ class TrajectoryGeneratorNode(Node):
         self._reference.position = [float(positions[0])]
         self._reference.velocity = [float(velocities[0])]
         self.reference_publisher.publish(self._reference)
+        self._periods += 1
+        if (self._periods - 1) % self.generator.preview_decimation:
+            return
         self._preview.header.stamp = stamp
         for point, position, velocity in zip(self._preview.points, positions.tolist(),
                                              velocities.tolist()):

@@ -7,6 +7,7 @@ trajectory_generator:
     frame_id: pam_joint_link
     sample_time: 0.01            # Ts of reference and preview [s]
     preview_horizon: 50          # preview points r(t0 + i Ts), i = 0..H
+    preview_decimation: 1        # publish the preview every n-th period (1: every Ts)
     mode: ladder                 # ladder | sine | step | waypoints | prbs
     offset: 0.0                  # ladder start, sine centre, step start [rad]
     ladder_step_times: [5.0, 10.0, 15.0]   # the paper's steps (Figure 10) [s]

@@ -148,3 +148,18 @@ def test_console_script_params_file_and_bad_value(ros_subprocess_env):
     assert bad.returncode == 2
     lines = bad.stderr.strip().splitlines()
     assert len(lines) == 1 and 'mode must be one of' in lines[0] and 'Traceback' not in bad.stderr
+
+
+def test_preview_decimation_keeps_every_reference(ros_context, spin_nodes, wait_until):
+    generator = TrajectoryGeneratorNode(context=ros_context, parameter_overrides=[
+        Parameter('use_sim_time', value=True), Parameter('mode', value='sine'),
+        Parameter('preview_decimation', value=5)])
+    probe = Probe(ros_context)
+    spin_nodes(generator, probe)
+    assert wait_until(lambda: generator.reference_publisher.get_subscription_count() > 0
+                      and probe.clock.get_subscription_count() > 0)
+    for k in range(1, 31):
+        probe.publish_clock(k)
+        assert wait_until(lambda: len(probe.references) >= k, timeout=5.0)
+    assert wait_until(lambda: len(probe.previews) == 6)
+    assert [round(_stamp(p) / TS) for p in probe.previews] == [1, 6, 11, 16, 21, 26]
