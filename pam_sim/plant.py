@@ -23,7 +23,8 @@ Signal chain (DESIGN.md "A plausible plant"), state ``x = (θ, ω, P1, P2, z)``:
 * **Joint**: ``J θ̈ = R(F1 - F2) - b_v ω - T_hyst - T_g sin θ - T_load(t) - T_stop``, with
   braid friction proportional to pressure through a Dahl/Bouc–Wen state
   ``ż = (ω - |ω| z)/δ``, ``T_hyst = R[2 f0 + h π r0² (p_g1 + p_g2)] z``, and soft end stops
-  (a one-sided spring-damper beyond ±``endstop_angle``).
+  (a one-sided Hunt–Crossley contact ``T = δ(k + cω)`` beyond ±``endstop_angle``, which pushes
+  only and is continuous at first contact).
 * **Encoder**: ``pulses`` per revolution (×4 with quadrature) quantisation by rounding, plus
   seeded Gaussian noise.
 
@@ -132,11 +133,12 @@ class PamJointParams:
         'gravity off by default)', -100.0, 100.0))
     endstop_angle: float = field(default=60 * _DEG, metadata=spec(
         'rad', 'soft end stops at +- this angle (DESIGN: near +-60 deg)', 5 * _DEG, 90 * _DEG))
-    endstop_stiffness: float = field(default=200.0, metadata=spec(
-        'N*m/rad', 'end-stop spring (holds the full 5.7 N*m muscle torque within 2 deg)',
+    endstop_stiffness: float = field(default=1000.0, metadata=spec(
+        'N*m/rad', 'end-stop spring (holds the full 5.7 N*m muscle torque within 0.4 deg)',
         1.0, 1e5))
-    endstop_damping: float = field(default=2.0, metadata=spec(
-        'N*m*s/rad', 'end-stop damper, pushing only (zeta about 0.4 with J = 0.03)', 0.0, 1e3))
+    endstop_damping: float = field(default=300.0, metadata=spec(
+        'N*m*s/rad^2', 'Hunt-Crossley end-stop damping c: T = d*(k + c*omega), pushing only, '
+        'so the contact force is continuous (zeta about 0.5 at 1 deg penetration)', 0.0, 1e5))
     # -- braid friction / hysteresis (Dahl / Bouc-Wen) --------------------------------------
     friction_force: float = field(default=1.0, metadata=spec(
         'N', 'pressure-independent braid friction f0 per muscle (DESIGN: about 1 N)',
@@ -452,11 +454,11 @@ class PamJointPlant:
             if tgrav:
                 torque -= tgrav * sin(th)
             if th > stop:
-                t_stop = k_stop * (th - stop) + d_stop * w
+                t_stop = (th - stop) * (k_stop + d_stop * w)
                 if t_stop > 0.0:
                     torque -= t_stop
             elif th < -stop:
-                t_stop = k_stop * (th + stop) + d_stop * w
+                t_stop = (th + stop) * (k_stop - d_stop * w)
                 if t_stop < 0.0:
                     torque -= t_stop
             m_in1 = m_supply_choked if p1 <= ps_choked else flow(ps, p1)
