@@ -206,8 +206,7 @@ def test_permanent_load_and_gravity_pull_the_joint_down():
 
 def test_parameter_change_is_applied_at_its_time():
     params = PamJointParams(noise_std=0.0)
-    schedule = DisturbanceSchedule(changes=(ParameterChange(time=1.0, name='inertia',
-                                                             value=0.06),))
+    schedule = DisturbanceSchedule(changes=(ParameterChange(1.0, 'inertia', 0.06),))
     voltages = list(5.0 + 0.1 * np.sign(np.sin(np.arange(300) * 0.03)))
     plant = PamJointPlant(params, schedule)
     changed = run(plant, voltages)
