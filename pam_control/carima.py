@@ -1,0 +1,87 @@
+"""CARIMA predictor of GPC: free-response map and step response, built once per model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pam_identify.arx import ArxModel
+
+__all__ = ['CarimaPredictor']
+
+
+class CarimaPredictor:
+    """The j-step-ahead predictions of GPC (Clarke, Mohtadi & Tuffs 1987) for one model.
+
+    Parameters
+    ----------
+    model : ArxModel
+        In rad. Its full denominator ``A_m`` (``A·Δ`` for an integrator model) and
+        ``q^-1-d B`` give the plant ``A_m y = q^-1-d B u``; the CARIMA model is
+        ``Ã y(t) = q^-1-d B Δu(t) + T e(t)`` with ``Ã = A_m Δ``. The offset ``c`` vanishes
+        under ``Δ``: integral action comes from the model's structure.
+    observer : numpy.ndarray
+        ``T(q^-1)`` (monic, roots inside the unit circle).
+    horizon : int
+        ``N2``, the last predicted sample.
+
+    Notes
+    -----
+    With ``y_f = y / T`` and ``Δu_f = Δu / T`` the CARIMA model reads
+    ``Ã y_f = q^-1-d B Δu_f + e``, so the free response (``Δu(t + j) = 0`` for ``j >= 0``) is
+    the filtered model run forward from the filtered past, with ``ŷ = T y_f`` (Clarke et al.,
+    part II, §3). It is linear in the state ``s = [y_f(t) .. y_f(t-n_y+1), Δu_f(t-1) ..
+    Δu_f(t-n_u)]``: ``f_j = h Φ^j s``. Row ``j`` of :attr:`free_map` is ``h Φ^j``, so at run
+    time the free response costs one matrix-vector product. The forced part uses the plant's
+    step response ``g_j`` and needs no ``T``.
+    """
+
+    def __init__(self, model: ArxModel, observer: np.ndarray, horizon: int) -> None:
+        a_tilde = np.convolve(model.full_a_polynomial(), [1.0, -1.0])
+        b_poly = model.b_polynomial()      # [0]*(1+d) + b: the lag of b1 included
+        t_poly = np.asarray(observer, dtype=float)
+        n = len(a_tilde) - 1
+        nt = len(t_poly) - 1
+        nbp = len(b_poly)
+        self.n_y = max(n, nt + 1)
+        self.n_u = max(nbp - 2, nt, 1)
+        size = self.n_y + self.n_u
+        # transition of s under zero future Δu
+        du_row = np.zeros(size)                    # Δu_f(t) = -Σ t_i Δu_f(t-i)
+        du_row[self.n_y:self.n_y + nt] = -t_poly[1:]
+        y_row = np.zeros(size)                     # y_f(t+1)
+        y_row[:n] = -a_tilde[1:]
+        if nbp > 1:
+            y_row += b_poly[1] * du_row
+        for i in range(2, nbp):                    # Δu_f(t+1-i) = state entry i-2 of the u part
+            y_row[self.n_y + i - 2] += b_poly[i]
+        phi = np.zeros((size, size))
+        phi[0] = y_row
+        phi[1:self.n_y, :self.n_y - 1] = np.eye(self.n_y - 1)
+        phi[self.n_y] = du_row
+        if self.n_u > 1:
+            phi[self.n_y + 1:, self.n_y:size - 1] = np.eye(self.n_u - 1)
+        h = np.zeros(size)
+        h[:nt + 1] = t_poly
+        rows = np.empty((horizon, size))
+        row = h
+        for j in range(horizon):
+            row = row @ phi
+            rows[j] = row
+        #: ``free_map[j-1] @ s`` is the free response ``f(t + j)``, j = 1..N2.
+        self.free_map = rows
+        #: Step response ``g_j`` of ``q^-1-d B / A_m``, j = 1..N2.
+        self.step_response = self._step_response(model.full_a_polynomial(), b_poly, horizon)
+        self.observer = t_poly
+
+    @staticmethod
+    def _step_response(a_m: np.ndarray, b_poly: np.ndarray, horizon: int) -> np.ndarray:
+        y = np.zeros(horizon + 1)
+        na = len(a_m) - 1
+        cumulative_b = np.cumsum(np.concatenate((b_poly, np.zeros(max(0, horizon + 1 - len(
+            b_poly))))))
+        for k in range(1, horizon + 1):
+            value = cumulative_b[k]
+            for i in range(1, min(na, k) + 1):
+                value -= a_m[i] * y[k - i]
+            y[k] = value
+        return y[1:]

@@ -1,0 +1,220 @@
+"""Generalized predictive control (Clarke, Mohtadi & Tuffs 1987), the default self-tuning law."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pam_control.carima import CarimaPredictor
+from pam_control.law_common import (ControllerDiagnostics, VALVE_CENTRE, VALVE_MAX, VALVE_MIN,
+                                    saturate)
+from pam_control.polynomials import roots_inside
+from pam_identify.arx import ArxModel
+from pam_sim.parameters import ConfigError, spec, validate
+
+__all__ = ['GpcConfig', 'GpcLaw']
+
+_RAD_PER_DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class GpcConfig:
+    """GPC tuning; defaults are the ones that met the targets on the simulated PAM joint."""
+
+    prediction_start: int = field(default=1, metadata=spec(
+        'samples', 'N1, first predicted sample in the cost', 1, 100))
+    horizon: int = field(default=20, metadata=spec(
+        'samples', 'N2, last predicted sample in the cost', 1, 500))
+    control_horizon: int = field(default=1, metadata=spec(
+        'samples', 'Nu, number of future moves Δu optimised', 1, 50))
+    move_weight: float = field(default=100.0, metadata=spec(
+        'deg^2/V^2', 'λ, weight of Δu² against the squared tracking error in degrees',
+        0.0, 1e9))
+    observer: tuple[float, ...] = field(default=(-0.8,), metadata=spec(
+        '', 't1.. of the observer polynomial T = 1 + t1 q^-1 + ... (roots inside the unit '
+        'circle)', -10.0, 10.0))
+    reference_alpha: float = field(default=0.9, metadata=spec(
+        '', 'pole of the first-order reference model applied to steps of the reference '
+        '(0: none)', 0.0, 0.999))
+    step_threshold: float = field(default=0.01, metadata=spec(
+        'rad', 'a reference increment per sample larger than this is a step (smoothed by the '
+        'reference model); smaller ones are followed as previewed', 0.0, 10.0))
+    u_min: float = field(default=VALVE_MIN, metadata=spec('V', 'lowest output', 0.0, 10.0))
+    u_max: float = field(default=VALVE_MAX, metadata=spec('V', 'highest output', 0.0, 10.0))
+    hold_voltage: float = field(default=VALVE_CENTRE, metadata=spec(
+        'V', 'output while no model is available (the valve\'s closed centre)', 0.0, 10.0))
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.prediction_start > self.horizon:
+            raise ConfigError(f'prediction_start (N1 = {self.prediction_start}) must be <= '
+                              f'horizon (N2 = {self.horizon})')
+        if self.control_horizon > self.horizon - self.prediction_start + 1:
+            raise ConfigError(f'control_horizon (Nu = {self.control_horizon}) must be <= '
+                              f'N2 - N1 + 1 = {self.horizon - self.prediction_start + 1}')
+        if not roots_inside([1.0, *self.observer]):
+            raise ConfigError(f'observer T = 1 + {self.observer} q^-1.. must have its roots '
+                              f'inside the unit circle')
+        if self.u_min >= self.u_max:
+            raise ConfigError(f'u_min ({self.u_min} V) must be < u_max ({self.u_max} V)')
+
+
+class GpcLaw:
+    """GPC on a CARIMA model with T-filter, reference preview and clipped, windup-free input.
+
+    Notes
+    -----
+    At each sample GPC minimises (Clarke, Mohtadi & Tuffs, Automatica 23(2), 1987, eq. 5)
+
+    .. math::
+
+        J = \\sum_{j=N_1}^{N_2} (\\hat y(t+j) - w(t+j))^2 + λ \\sum_{j=1}^{N_u} Δu(t+j-1)^2
+
+    over ``Δu(t) .. Δu(t+Nu-1)``, with ``ŷ = f + G Δu`` (free response from
+    :class:`~pam_control.carima.CarimaPredictor`, ``G`` the Toeplitz matrix of the step
+    response) and applies the first move, ``Δu(t) = k (w - f)`` with ``k`` the first row of
+    ``(GᵀG + λI)^{-1} Gᵀ``. ``k`` and ``k·free_map`` are computed only when the model changes.
+    The reference trajectory ``w`` starts at ``y(t)`` and follows the previewed reference
+    ``r(t + j)``: increments of ``r`` up to ``step_threshold`` per sample are followed as they
+    come (preview), larger ones (steps) through the first-order model
+    ``w(j) = α w(j-1) + (1 - α) r(j)`` (Clarke et al.'s reference model). The output is
+    clipped to ``[u_min, u_max]`` and the *applied* ``Δu`` enters the prediction, which is the
+    anti-windup. ``λ`` is given in deg²/V² and used as ``λ (π/180)²`` on the model in rad.
+    """
+
+    name = 'gpc'
+
+    def __init__(self, config: GpcConfig | None = None) -> None:
+        self.config = config if config is not None else GpcConfig()
+        self._observer = np.array([1.0, *self.config.observer])
+        self._t = [float(v) for v in self.config.observer]
+        self._lambda = self.config.move_weight * _RAD_PER_DEG ** 2
+        n2 = self.config.horizon
+        alpha = self.config.reference_alpha
+        j = np.arange(1, n2 + 1)
+        #: w(j) = α^j y + Σ_{i<=j} α^(j-i) x(i): the reference model as one matrix product.
+        self._alpha_powers = alpha ** j
+        self._alpha_matrix = np.tril(alpha ** (j[:, None] - j[None, :]).clip(min=0))
+        self._key: tuple | None = None
+        self._n_y = 1
+        self._n_u = 1
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filtered history and the last move (the next call starts at rest)."""
+        self._y_f: list[float] | None = None
+        self._du_f: list[float] = []
+        self._u_last = self.config.hold_voltage
+        self._u_before = self.config.hold_voltage
+        self.diagnostics = ControllerDiagnostics(0.0, self._u_last, False, False, self.name,
+                                                 model_ready=False)
+
+    @property
+    def last_output(self) -> float:
+        """The voltage the law assumes is applied over the current period [V]."""
+        return self._u_last
+
+    def record_applied(self, u: float) -> None:
+        """Tell the law that ``u`` [V] (not its own output) is applied over this period."""
+        self._u_last = float(u)
+
+    def observe(self, y: float) -> None:
+        """Advance the filtered history with ``y(t)`` [rad] and the applied move, no output.
+
+        A law that uses GPC as its fallback calls this on the samples it computes itself, then
+        :meth:`record_applied`, so a switch to GPC is bumpless.
+        """
+        self._advance(y)
+        self._u_before = self._u_last
+
+    def _prepare(self, model: ArxModel) -> None:
+        key = (model.a, model.b, model.delay, model.integrator, model.output_unit)
+        if key == self._key:
+            return
+        model_rad = model.in_unit('rad')
+        c = self.config
+        predictor = CarimaPredictor(model_rad, self._observer, c.horizon)
+        n1, n2, nu = c.prediction_start, c.horizon, c.control_horizon
+        g = predictor.step_response
+        rows = n2 - n1 + 1
+        if nu == 1:
+            column = g[n1 - 1:n2]
+            gain = column / (float(column @ column) + self._lambda)
+        else:
+            big_g = np.zeros((rows, nu))
+            for i in range(rows):
+                for k in range(nu):
+                    index = n1 + i - k          # step-response index j >= 1
+                    if index >= 1:
+                        big_g[i, k] = g[index - 1]
+            gain = np.linalg.solve(big_g.T @ big_g + self._lambda * np.eye(nu), big_g.T)[0]
+        full_gain = np.zeros(n2)
+        full_gain[n1 - 1:] = gain
+        self._gain_free = full_gain @ predictor.free_map
+        self._gain_alpha = float(full_gain @ self._alpha_powers)
+        self._gain_w = full_gain @ self._alpha_matrix
+        self._gain_direct = full_gain
+        self._n_y = predictor.n_y
+        self._n_u = predictor.n_u
+        self._key = key
+        if self._y_f is not None and len(self._y_f) < self._n_y:    # a longer model
+            self._y_f += [self._y_f[-1]] * (self._n_y - len(self._y_f))
+        if len(self._du_f) < self._n_u:
+            self._du_f += [0.0] * (self._n_u - len(self._du_f))
+
+    def _advance(self, y: float) -> None:
+        t = self._t
+        if self._y_f is None:
+            steady = y / (1.0 + sum(t))
+            self._y_f = [steady] * max(len(t) + 1, self._n_y)
+            self._du_f = [0.0] * max(len(t), self._n_u)
+            return
+        du = self._u_last - self._u_before
+        du_f = du - sum(ti * v for ti, v in zip(t, self._du_f))
+        self._du_f.insert(0, du_f)
+        self._du_f.pop()
+        y_f = y - sum(ti * v for ti, v in zip(t, self._y_f))
+        self._y_f.insert(0, y_f)
+        self._y_f.pop()
+
+    def compute(self, y: float, reference: np.ndarray, model: ArxModel | None) -> float:
+        """Valve voltage [V] for the angle ``y`` [rad] and ``reference[i] = r(t_k + i·Ts)``."""
+        y = float(y)
+        c = self.config
+        r0 = float(reference[0])
+        if not math.isfinite(y):
+            self.diagnostics = ControllerDiagnostics(r0 - y, self._u_last, False, False,
+                                                     self.name, model_ready=model is not None)
+            self._u_before = self._u_last
+            return self._u_last
+        if model is None:
+            self._advance(y)
+            self._u_before = self._u_last
+            self._u_last = c.hold_voltage
+            self.diagnostics = ControllerDiagnostics(r0 - y, c.hold_voltage, False, False,
+                                                     self.name, model_ready=False)
+            return c.hold_voltage
+        self._prepare(model)
+        self._advance(y)
+        state = np.array(self._y_f[:self._n_y] + self._du_f[:self._n_u])
+        n2 = c.horizon
+        ref = np.asarray(reference, dtype=float)
+        if len(ref) < n2 + 1:
+            ref = np.concatenate((ref, np.full(n2 + 1 - len(ref), ref[-1])))
+        ref = ref[:n2 + 1]
+        if c.reference_alpha > 0.0:
+            increments = np.diff(ref)
+            smooth = np.where(np.abs(increments) <= c.step_threshold, increments, 0.0)
+            drive = (1.0 - c.reference_alpha) * ref[1:] + c.reference_alpha * smooth
+            target = self._gain_alpha * y + float(self._gain_w @ drive)
+        else:
+            target = float(self._gain_direct @ ref[1:])
+        du = target - float(self._gain_free @ state)
+        raw = self._u_last + du
+        u = saturate(raw, c.u_min, c.u_max)
+        self._u_before = self._u_last
+        self._u_last = u
+        self.diagnostics = ControllerDiagnostics(r0 - y, raw, u != raw, False, self.name)
+        return u
