@@ -393,6 +393,7 @@ class PamJointPlant:
             p.valve_area, p.leak_area_supply, p.leak_area_exhaust,
             p.supply_pressure, p.atmospheric_pressure,
             p.critical_pressure_ratio * p.supply_pressure,          # choked supply limit
+            p.linear_pressure_ratio * p.supply_pressure,            # end of the elliptic law
             p.atmospheric_pressure / p.critical_pressure_ratio,     # choked exhaust limit
             psi_c, psi_c * p.supply_pressure,
             math.sqrt(p.gas_constant * p.temperature), p.polytropic_index,
@@ -424,7 +425,7 @@ class PamJointPlant:
 
     def _integrate(self, spool: float) -> None:
         """Advance the state by one sample period with the spool at ``spool`` ∈ [-1, 1]."""
-        (n_steps, h, a_valve, leak_in, leak_out, ps, pa, ps_choked, pa_choked, psi_c,
+        (n_steps, h, a_valve, leak_in, leak_out, ps, pa, ps_choked, ps_linear, pa_choked, psi_c,
          m_supply_choked, srt, npoly, vc, v1c, v2c, v3c, vr, g0, g1c, g2c, torque_gain,
          fric0, fric_p, inv_delta, bv, inv_j, tgrav, stop, k_stop, d_stop) = self._const
         flow = self._flow
@@ -437,7 +438,10 @@ class PamJointPlant:
         ae1 *= srt
         ai2 *= srt
         ae2 *= srt
-        sin = math.sin
+        sin, sqrt = math.sin, math.sqrt
+        # subsonic supply flow: t = (P/Ps - b)/(1 - b) = P*t_scale - t_shift
+        b_crit = ps_choked / ps
+        t_scale, t_shift = 1.0 / (ps * (1.0 - b_crit)), b_crit / (1.0 - b_crit)
 
         def rhs(th: float, w: float, p1: float, p2: float, z: float,
                 tl: float) -> tuple[float, float, float, float]:
@@ -461,9 +465,21 @@ class PamJointPlant:
                 t_stop = (th + stop) * (k_stop - d_stop * w)
                 if t_stop < 0.0:
                     torque -= t_stop
-            m_in1 = m_supply_choked if p1 <= ps_choked else flow(ps, p1)
+            if p1 <= ps_choked:
+                m_in1 = m_supply_choked
+            elif p1 <= ps_linear:
+                t = p1 * t_scale - t_shift
+                m_in1 = m_supply_choked * sqrt(1.0 - t * t)
+            else:
+                m_in1 = flow(ps, p1)
+            if p2 <= ps_choked:
+                m_in2 = m_supply_choked
+            elif p2 <= ps_linear:
+                t = p2 * t_scale - t_shift
+                m_in2 = m_supply_choked * sqrt(1.0 - t * t)
+            else:
+                m_in2 = flow(ps, p2)
             m_out1 = psi_c * p1 if p1 >= pa_choked else flow(p1, pa)
-            m_in2 = m_supply_choked if p2 <= ps_choked else flow(ps, p2)
             m_out2 = psi_c * p2 if p2 >= pa_choked else flow(p2, pa)
             v1 = vc + th * (v1c + th * (v2c + th * v3c))
             v2 = vc - th * (v1c - th * (v2c - th * v3c))
