@@ -162,6 +162,7 @@ def test_sample_time_uniformity() -> None:
 
 
 BadBag = Callable[[Path, str], Path]
+BAD_BAG_SAMPLES = 100  # above the CLI's ARX(2,2) minimum: each bag fails for its own reason
 
 
 def _truncated(path: Path, storage: str) -> Path:
@@ -190,7 +191,7 @@ def _not_a_bag(path: Path, storage: str) -> Path:
 
 
 def _missing_topic(path: Path, storage: str) -> Path:
-    t = 10_000_000 * np.arange(50)
+    t = 10_000_000 * np.arange(BAD_BAG_SAMPLES)
     with Writer(path, version=9, storage_plugin=STORAGES[storage]) as writer:
         conn = writer.add_connection('/joint_states', JOINT_STATE, typestore=TYPESTORE)
         for k, tk in enumerate(t):
@@ -199,9 +200,9 @@ def _missing_topic(path: Path, storage: str) -> Path:
 
 
 def _wrong_type(path: Path, storage: str) -> Path:
-    t = 10_000_000 * np.arange(50)
-    return write_bag(path, storage, out_times_ns=t, positions=np.zeros(50), in_times_ns=t,
-                     voltages=np.full(50, 5.0), output_type=FLOAT64)
+    t = 10_000_000 * np.arange(BAD_BAG_SAMPLES)
+    return write_bag(path, storage, out_times_ns=t, positions=np.zeros(BAD_BAG_SAMPLES),
+                     in_times_ns=t, voltages=np.full(BAD_BAG_SAMPLES, 5.0), output_type=FLOAT64)
 
 
 def _too_few(path: Path, storage: str) -> Path:
@@ -209,27 +210,27 @@ def _too_few(path: Path, storage: str) -> Path:
 
 
 def _nan_position(path: Path, storage: str) -> Path:
-    t = 10_000_000 * np.arange(50)
-    y = np.zeros(50)
+    t = 10_000_000 * np.arange(BAD_BAG_SAMPLES)
+    y = np.zeros(BAD_BAG_SAMPLES)
     y[20] = np.nan
     return write_bag(path, storage, out_times_ns=t, positions=y, in_times_ns=t,
-                     voltages=np.full(50, 5.0))
+                     voltages=np.full(BAD_BAG_SAMPLES, 5.0))
 
 
 def _nan_voltage(path: Path, storage: str) -> Path:
-    t = 10_000_000 * np.arange(50)
-    v = np.full(50, 5.0)
+    t = 10_000_000 * np.arange(BAD_BAG_SAMPLES)
+    v = np.full(BAD_BAG_SAMPLES, 5.0)
     v[30] = np.nan
-    return write_bag(path, storage, out_times_ns=t, positions=np.zeros(50), in_times_ns=t,
-                     voltages=v)
+    return write_bag(path, storage, out_times_ns=t, positions=np.zeros(BAD_BAG_SAMPLES),
+                     in_times_ns=t, voltages=v)
 
 
 def _backwards(path: Path, storage: str) -> Path:
-    t = 10_000_000 * np.arange(50)
+    t = 10_000_000 * np.arange(BAD_BAG_SAMPLES)
     stamps = t.copy()
     stamps[25] = stamps[23]
-    return write_bag(path, storage, out_times_ns=t, positions=np.zeros(50), in_times_ns=t,
-                     voltages=np.full(50, 5.0), stamps_ns=stamps)
+    return write_bag(path, storage, out_times_ns=t, positions=np.zeros(BAD_BAG_SAMPLES),
+                     in_times_ns=t, voltages=np.full(BAD_BAG_SAMPLES, 5.0), stamps_ns=stamps)
 
 
 BAD_BAGS: dict[str, tuple[BadBag, str]] = {
@@ -263,3 +264,49 @@ def test_bag_without_metadata_is_refused_with_a_hint(tmp_path: Path) -> None:
     with pytest.raises(BagError, match=r"no metadata.yaml beside \['bag.db3'\].*reindex"):
         read_identification_data(bag)
     np.testing.assert_array_equal(read_identification_data(bag / 'bag.db3').y, y)
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_reads_what_bag_recorder_recorded_from_rclpy(storage: str, tmp_path: Path, ros_context,
+                                                     spin_nodes, wait_until) -> None:
+    """Real DDS, real rclpy (Fast CDR, effort = [] padded) messages, the project's recorder."""
+    import time
+
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from pam_identify.bag_recorder_node import BagRecorderNode
+
+    bag = tmp_path / 'bag'
+    recorder = BagRecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('topics', value=['joint_states', 'valve_command']),
+        Parameter('types', value=[JOINT_STATE, FLOAT64]),
+        Parameter('output', value=str(bag)), Parameter('storage', value=storage)])
+    source = Node('source', context=ros_context)
+    states = source.create_publisher(JointState, 'joint_states', 100)
+    commands = source.create_publisher(Float64, 'valve_command', 100)
+    spin_nodes(recorder)
+    assert wait_until(lambda: states.get_subscription_count() > 0
+                      and commands.get_subscription_count() > 0)
+    n = 60
+    positions = 0.001 * np.arange(n) ** 1.5
+    volts = 5.0 + 0.2 * np.sign(np.sin(np.arange(n)))
+    for k in range(n):
+        message = JointState(name=['pam_joint'], position=[float(positions[k])],
+                             velocity=[0.0])             # effort = []: the padded case
+        message.header.stamp = source.get_clock().now().to_msg()
+        states.publish(message)
+        commands.publish(Float64(data=float(volts[k])))
+        time.sleep(0.01)
+    assert wait_until(lambda: sum(recorder.message_count.values()) == 2 * n)
+    recorder.close()
+    source.destroy_node()
+    # wall-clock publishing jitters on a loaded machine: the reading, not the timing, is tested
+    data = read_identification_data(bag, max_jitter=3.0)
+    assert data.output_time_source == 'header.stamp' and data.samples >= n - 1
+    np.testing.assert_array_equal(data.y, positions[n - data.samples:])
+    # u(k) = the command published right after y(k), unless the callback lagged past t_(k+1)
+    matches = np.isclose(data.u + 5.0, volts[n - data.samples:])
+    assert matches.mean() >= 0.9
