@@ -35,6 +35,10 @@ class MetricsConfig:
     steady_state_window: float = field(default=0.5, metadata=spec(
         's', 'steady-state error: mean |error| over this last part of a step or of the run',
         0.0, 100.0, exclusive_minimum=True))
+    step_lookahead: float = field(default=0.5, metadata=spec(
+        's', 'a step is judged until this long before the next one: a law using the preview '
+        '(H Ts = 0.5 s) moves ahead of the next step, which is not overshoot of this one',
+        0.0, 100.0))
     recovery_band: float = field(default=math.radians(0.5), metadata=spec(
         'rad', 'recovered once |error| stays within this band (issue 4: 0.5 deg)', 0.0, 1.0,
         exclusive_minimum=True))
@@ -201,7 +205,8 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     voltage : sequence of float
         Valve voltage held over ``[t_k, t_k+1)`` [V].
     step_times : sequence of float
-        Times of the reference steps [s]; each step is judged until the next one (or the end).
+        Times of the reference steps [s]; each step is judged until ``step_lookahead`` before
+        the next one (at most half-way), or the end.
     disturbances : sequence of (time, label)
         Disturbance events; each is judged until the next event (or the end).
     config : MetricsConfig, optional
@@ -243,7 +248,8 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     step_list = sorted(float(s) for s in step_times)
     steps = []
     for i, step_time in enumerate(step_list):
-        end = step_list[i + 1] if i + 1 < len(step_list) else math.inf
+        end = (max(step_list[i + 1] - config.step_lookahead, (step_time + step_list[i + 1]) / 2)
+               if i + 1 < len(step_list) else math.inf)
         result = _step_metrics(t, r, y, step_time, end, config)
         if result is not None:
             steps.append(result)

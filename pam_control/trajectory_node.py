@@ -70,7 +70,7 @@ class TrajectoryGeneratorNode(Node):
             JointState, Topics.REFERENCE, RELIABLE_QOS)
         self.preview_publisher = self.create_publisher(
             JointTrajectory, Topics.REFERENCE_PREVIEW, RELIABLE_QOS)
-        self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
+        self.valve_publisher = None
         self._reference = JointState(name=[self.generator.joint_name])
         self._reference.header.frame_id = self.generator.frame_id
         ts_ns = round(self.generator.sample_time * 1e9)
@@ -81,8 +81,7 @@ class TrajectoryGeneratorNode(Node):
         self._preview.header.frame_id = self.generator.frame_id
         self._periods = 0
         self._timer = self.create_timer(self.generator.sample_time, self._on_timer)
-        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
-                                 SENSOR_QOS)
+        self._open_loop_io()
         self.get_logger().info(
             f'mode {self._shape.mode}: '
             + ('PRBS on valve_command, one command per joint_states sample'
@@ -98,6 +97,15 @@ class TrajectoryGeneratorNode(Node):
     def _build(self) -> None:
         self.trajectory = make_trajectory(self._shape)
         self.excitation = PrbsExcitation(self._shape)
+
+    def _open_loop_io(self) -> None:
+        # Only in prbs mode: a valve_command publisher is what a lockstep joint_sim waits for,
+        # and joint_states at 100 Hz is not worth deserialising otherwise.
+        if self._shape.mode != 'prbs' or self.valve_publisher is not None:
+            return
+        self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
+        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
+                                 SENSOR_QOS)
 
     def _on_timer(self) -> None:
         if self._shape.mode == 'prbs':
@@ -152,6 +160,7 @@ class TrajectoryGeneratorNode(Node):
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         self._shape = self._replaced(parameters)
         self._build()
+        self._open_loop_io()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -58,6 +58,19 @@ def test_ladder_steps_each_judged_until_the_next():
     assert result.to_dict()['steps'][2]['to_deg'] == pytest.approx(30.0)
 
 
+def test_moving_ahead_of_the_next_step_is_not_overshoot():
+    # a preview law starts the next step 0.2 s early: not overshoot or lack of settling
+    t = np.arange(0, 10, TS)
+    steps = [2.0, 6.0]
+    r = 0.1 * np.searchsorted(steps, t, side='right')
+    y = 0.1 * np.clip((t - 1.8) / 0.2, 0, 1) + 0.1 * np.clip((t - 5.8) / 0.2, 0, 1)
+    first = evaluate(t, r, y, np.full_like(t, 5.0), step_times=steps).steps[0]
+    assert first.overshoot_percent == 0.0 and first.settling_time == 0.0
+    late = evaluate(t, r, y, np.full_like(t, 5.0), step_times=steps,
+                    config=MetricsConfig(step_lookahead=0.0)).steps[0]
+    assert late.overshoot_percent == pytest.approx(100.0, rel=0.01) and late.settling_time is None
+
+
 def test_not_settled_is_reported_as_none():
     t = np.arange(0, 5, TS)
     r = np.where(t >= 1.0, 0.2, 0.0)
