@@ -155,8 +155,9 @@ class JointSimNode(Node):
         settings = declare_config(self, JointSimSettings())
         pam = declare_config(self, PamJointParams(), PAM_PREFIX)
         arx = declare_config(self, ArxPlantParams(), ARX_PREFIX)
-        values = self._declare_disturbances()
-        self._config = _Configuration(settings, pam, arx, self._schedule_from(values))
+        self._disturbance_values = self._declare_disturbances()
+        self._config = _Configuration(settings, pam, arx,
+                                      self._schedule_from(self._disturbance_values))
         self._plant = self._config.build_plant()
         self._checks = [refuse_invalid(JointSimSettings),
                         refuse_invalid(PamJointParams, PAM_PREFIX),
@@ -260,7 +261,7 @@ class JointSimNode(Node):
             if candidate.pam != self._config.pam or candidate.arx != self._config.arx \
                     or candidate.schedule != self._config.schedule:
                 candidate.build_plant()       # the plant checks the scheduled changes' names
-        except (ConfigError, ValueError, TypeError) as error:
+        except Exception as error:  # noqa: BLE001 - a parameter service must answer, not die
             return SetParametersResult(successful=False, reason=str(error))
         self._candidate = candidate
         return SetParametersResult(successful=True)
@@ -268,11 +269,9 @@ class JointSimNode(Node):
     def _configuration_with(self, values: dict[str, Any]) -> _Configuration:
         config = self._config
         schedule = config.schedule
-        if any(name.startswith(DISTURBANCE_PREFIX) for name in values):
-            current = {DISTURBANCE_PREFIX + name: self.get_parameter(DISTURBANCE_PREFIX + name)
-                       .value for name in (*DISTURBANCE_ARRAYS, 'permanent_load')}
-            current.update({k: v for k, v in values.items() if k.startswith(DISTURBANCE_PREFIX)})
-            schedule = self._schedule_from(current)
+        disturbances = {k: v for k, v in values.items() if k in self._disturbance_values}
+        if disturbances:
+            schedule = self._schedule_from({**self._disturbance_values, **disturbances})
         return _Configuration(_replace(config.settings, '', values),
                               _replace(config.pam, PAM_PREFIX, values),
                               _replace(config.arx, ARX_PREFIX, values), schedule)
@@ -282,6 +281,8 @@ class JointSimNode(Node):
         if candidate is None or candidate == self._config:
             return
         old, self._config = self._config, candidate
+        self._disturbance_values.update(
+            {p.name: p.value for p in parameters if p.name in self._disturbance_values})
         if (candidate.pam, candidate.arx, candidate.schedule) != (old.pam, old.arx, old.schedule):
             self._rebuild(old.sample_time)
         if self._lockstep and candidate.settings.lockstep_timeout != \

@@ -48,10 +48,10 @@
     pam.valve_half_range: 5.0
     # effective C_d*A_max at full spool travel (DESIGN: 700 l/min valve in series with tubing)
     #   [m^2]; >= 1e-08, <= 0.0001
-    pam.valve_area: 6e-06
+    pam.valve_area: 6.0e-06
     # centre leak area supply->muscle (DESIGN: with the exhaust leak it holds both muscles near
     #   2.5 bar gauge at 5 V) [m^2]; >= 0.0, <= 1e-05
-    pam.leak_area_supply: 7e-08
+    pam.leak_area_supply: 7.0e-08
     # centre leak area muscle->exhaust (DESIGN) [m^2]; >= 1e-10, <= 1e-05
     pam.leak_area_exhaust: 1.16e-07
     # absolute supply pressure (6 bar abs = 5 bar gauge: the muscles' 5.7 N*m torque of
@@ -126,7 +126,7 @@
     # a1..a_na of A(q^-1) (default: the paper's MGA model, Table 1); >= -10.0, <= 10.0
     arx.a: [-1.953, 0.9532]
     # b1..b_nb of B(q^-1) (default: the paper's MGA model, Table 1) [rad/V]; >= -10.0, <= 10.0
-    arx.b: [3e-05, 0.00019]
+    arx.b: [3.0e-05, 0.00019]
     # extra dead time d beyond the one-sample lag of b1 (eq. 8) [samples]; >= 0, <= 100
     arx.delay: 0
     # A acts on the increments Δy (integrator-constrained CARIMA-like form)

@@ -32,42 +32,60 @@ def ros_context() -> Iterator[object]:
             rclpy.shutdown(context=context)
 
 
-@pytest.fixture
-def spin_nodes(ros_context) -> Iterator[object]:
-    """``spin_nodes(*nodes)`` spins nodes on a SingleThreadedExecutor in a thread.
+class Spinner:
+    """Nodes spun on a SingleThreadedExecutor in a thread; :meth:`stop` ends it cleanly."""
 
-    At teardown every executor started is shut down and its thread joined, then the nodes are
-    destroyed (before ``ros_context`` shuts the context down), so nothing is left spinning.
-    """
-    import threading
+    def __init__(self, context, nodes) -> None:
+        import threading
 
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
 
-    started = []
+        self.nodes = nodes
+        self.executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+        self.stopped = False
 
-    def spin_forever(executor) -> None:
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
         try:
-            executor.spin()
+            self.executor.spin()
         except ExternalShutdownException:
             pass
 
-    def start(*nodes):
-        executor = SingleThreadedExecutor(context=ros_context)
-        for node in nodes:
-            executor.add_node(node)
-        thread = threading.Thread(target=spin_forever, args=(executor,), daemon=True)
-        thread.start()
-        started.append((executor, thread, nodes))
-        return executor
+    def stop(self) -> None:
+        """Shut the executor down, join its thread, destroy the nodes (idempotent)."""
+        if self.stopped:
+            return
+        self.stopped = True
+        self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=10.0)
+        for node in self.nodes:
+            node.destroy_node()
+
+
+@pytest.fixture
+def spin_nodes(ros_context) -> Iterator[object]:
+    """``spin_nodes(*nodes)`` spins nodes in a thread and returns a :class:`Spinner`.
+
+    At teardown every spinner still running is stopped (executor shut down, thread joined,
+    nodes destroyed) before ``ros_context`` shuts the context down.
+    """
+    started: list[Spinner] = []
+
+    def start(*nodes) -> Spinner:
+        spinner = Spinner(ros_context, nodes)
+        started.append(spinner)
+        return spinner
 
     try:
         yield start
     finally:
-        for executor, thread, nodes in started:
-            executor.shutdown(timeout_sec=5.0)
-            thread.join(timeout=10.0)
-            for node in nodes:
-                node.destroy_node()
+        for spinner in started:
+            spinner.stop()
 
 
 @pytest.fixture
