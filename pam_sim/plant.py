@@ -164,6 +164,11 @@ class PamJointParams:
             raise ConfigError(f'linear_pressure_ratio must be > critical_pressure_ratio '
                               f'({self.critical_pressure_ratio}), got '
                               f'{self.linear_pressure_ratio!r}')
+        if not (0.0 <= self.valve_centre_voltage - self.valve_half_range
+                and self.valve_centre_voltage + self.valve_half_range <= 10.0):
+            raise ConfigError(f'valve_centre_voltage ± valve_half_range must stay within the '
+                              f'0-10 V command range, got {self.valve_centre_voltage!r} ± '
+                              f'{self.valve_half_range!r}')
         if not self.supply_pressure > self.atmospheric_pressure:
             raise ConfigError(f'supply_pressure must be > atmospheric_pressure '
                               f'({self.atmospheric_pressure} Pa), got {self.supply_pressure!r}')

@@ -65,6 +65,7 @@ def test_agonist_inflates_and_turns_joint_positive_above_5_volt():
     ({'supply_pressure': 1.0e5}, 'supply_pressure must be >= 150000'),
     ({'supply_pressure': 1.6e5, 'atmospheric_pressure': 1.19e5}, None),
     ({'noise_std': float('nan')}, 'noise_std must be finite'),
+    ({'valve_centre_voltage': 6.0}, 'must stay within the 0-10 V command range'),
     ({'linear_pressure_ratio': 0.9, 'critical_pressure_ratio': 0.9},
      'linear_pressure_ratio must be > critical_pressure_ratio'),
     ({'pre_contraction': 0.19, 'braid_angle': math.radians(40.0)},
@@ -244,3 +245,29 @@ def test_near_centre_velocity_gain_in_design_range():
         gains.append(math.degrees(out[-1, 1]) / out[-1, 0] / dv)
     print('near-centre velocity gain [deg/s per V]:', np.round(gains, 1))
     assert all(150.0 < g < 500.0 for g in gains)
+
+
+def ringing(**changes):
+    """Frequency [Hz] and damping ratio of ω after a 10 ms, 0.5 N·m load pulse at the centre."""
+    params = PamJointParams(noise_std=0.0, sample_time=0.001, integration_steps=1, **changes)
+    schedule = DisturbanceSchedule(loads=(LoadEvent(0.0, 0.5, duration=0.01),))
+    out = run(PamJointPlant(params, schedule), [5.0] * 2000)
+    w = out[:, 3]
+    crossings = np.where(np.sign(w[1:]) != np.sign(w[:-1]))[0][:7]
+    frequency = 1.0 / (2.0 * np.mean(np.diff(crossings)) * params.sample_time)
+    peaks = np.array([np.max(np.abs(w[i:j])) for i, j in zip(crossings, crossings[1:])])
+    decrement = 2.0 * np.mean(np.log(peaks[:-1] / peaks[1:]))      # per full period
+    return frequency, decrement / math.sqrt(4.0 * math.pi ** 2 + decrement ** 2)
+
+
+def test_lightly_damped_mode_near_2_5_hz():
+    # The muscle stiffness (elastic + pneumatic) against J: DESIGN's ≈ 2.5 Hz, ζ ≈ 0.17 mode,
+    # seen cleanly once the braid is sliding (here: friction off). For sub-degree motion the
+    # Dahl presliding stiffness T_hyst/δ adds to it and the mode moves up (printed).
+    frequency, zeta = ringing(friction_force=0.0, friction_pressure_gain=0.0)
+    presliding_frequency, presliding_zeta = ringing()
+    print(f'mode: {frequency:.2f} Hz, zeta {zeta:.2f} (sliding); '
+          f'{presliding_frequency:.2f} Hz, zeta {presliding_zeta:.2f} (presliding)')
+    assert 2.0 < frequency < 3.0
+    assert 0.1 < zeta < 0.3
+    assert presliding_frequency > frequency
