@@ -271,3 +271,25 @@ def test_lightly_damped_mode_near_2_5_hz():
     assert 2.0 < frequency < 3.0
     assert 0.1 < zeta < 0.3
     assert presliding_frequency > frequency
+
+
+def test_prbs_least_squares_arx_fit_lands_near_the_papers_coefficients():
+    # DESIGN: a 2nd-order LS fit of 20 s of PRBS (±0.2 V, 50 ms bits) at Ts = 10 ms lands near
+    # the paper's numbers, a1 ≈ -1.92..-1.96, a2 ≈ 0.92..0.965, poles just inside z = 1, and a
+    # zero of B far outside the unit circle. Measured here: a1 -1.960..-1.965,
+    # a2 0.963..0.967 over seeds 0-2 (the edge of that range); asserted with a small margin.
+    params = PamJointParams()
+    bits = np.random.default_rng(0).choice([-0.2, 0.2], 400)
+    u = np.repeat(bits, 5)
+    plant = PamJointPlant(params, seed=0)
+    y = np.array([plant.reset().position] + [plant.step(5.0 + v).position for v in u])
+    k = np.arange(2, len(u))
+    regressors = np.column_stack([-y[k - 1], -y[k - 2], u[k - 1], u[k - 2]])
+    a1, a2, b1, b2 = np.linalg.lstsq(regressors, y[k], rcond=None)[0]
+    poles = np.roots([1.0, a1, a2])
+    print(f'LS ARX(2,2): a1 {a1:.4f} a2 {a2:.4f} b1 {b1:.3e} b2 {b2:.3e}, '
+          f'|poles| {np.abs(poles).max():.4f}, zero {-b2 / b1:.2f}')
+    assert -1.975 < a1 < -1.92
+    assert 0.92 < a2 < 0.975
+    assert 0.95 < np.abs(poles).max() < 1.0
+    assert abs(b2 / b1) > 2.0
