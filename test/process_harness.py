@@ -1,8 +1,8 @@
 """Run pam_manipulator console scripts as subprocesses on a domain of their own, and watch them.
 
 Every process started here gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the test's own
-``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path`` and unbuffered output captured to
-files. :class:`ProcessHarness` kills whatever is left at the end and removes the Fast DDS
+``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path``, the UDPv4 transport only and
+unbuffered output captured to files. :class:`ProcessHarness` kills whatever is left at the end and removes the Fast DDS
 shared-memory segments that appeared during the test and that no live process holds.
 :class:`Observer` is an rclpy node in the test process, on a private context spun in a thread.
 """
@@ -238,6 +238,10 @@ class ProcessHarness:
             'ROS_DOMAIN_ID': str(self.domain_id),
             'ROS_LOG_DIR': str(self.log_dir),
             'PYTHONUNBUFFERED': '1',
+            # UDP on loopback only: several test sessions share this machine, and a
+            # session's exit clean-up may remove shared-memory segments that processes of
+            # another session still use, which silently cuts their data path.
+            'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
             'PATH': f'{VENV_BIN}{os.pathsep}{env.get("PATH", "")}',
         })
         env.pop('ROS_LOCALHOST_ONLY', None)

@@ -124,3 +124,86 @@ def test_estimator_forgetting_factor_at_run_time(tmp_path: Path) -> None:
         check_refused(client, 'forgetting', ['sometimes'])
         check_refused(client, 'dead_zone', [-1e-3])
         assert estimator.alive(), harness.outputs()
+
+
+def test_controller_gains_at_run_time(tmp_path: Path) -> None:
+    """PID gains: a larger kp moves valve_command; negative gains and Ts <= 0 are refused."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    require_scripts('mvc_controller')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        controller = harness.start('mvc_controller', params={'law': 'pid', 'pid.ki': 0.0,
+                                                             'pid.kd': 0.0})
+        observer.subscribe('valve_command', Float64)
+        states = observer.publisher('joint_states', JointState)
+        reference = observer.publisher('reference', JointState)
+        client = ParameterClient(observer, 'mvc_controller')
+        assert observer.wait_for(
+            lambda: states.get_subscription_count() > 0
+            and reference.get_subscription_count() > 0, timeout=20.0), harness.outputs()
+        step = [0]
+
+        def feed(samples: int) -> float:
+            """Hold y = 0 rad against r = 0.1 rad; return the last valve command [V]."""
+            since = time.monotonic()
+            for _ in range(samples):
+                step[0] += 1
+                stamp = (100 + step[0] // 100, (step[0] % 100) * 10_000_000)
+                for publisher, position in ((reference, 0.1), (states, 0.0)):
+                    message = JointState(name=['pam_joint'], position=[position],
+                                         velocity=[0.0], effort=[0.0])
+                    message.header.stamp.sec, message.header.stamp.nanosec = stamp
+                    publisher.publish(message)
+                time.sleep(0.01)
+            assert observer.wait_for_messages('valve_command', samples // 2, timeout=10.0,
+                                              since=since), harness.outputs()
+            return observer.received('valve_command')[-1].message.data
+
+        kp = client.get('pid.kp')
+        u_before = feed(20)
+        assert u_before == pytest.approx(5.0 + kp * 0.1, abs=0.05)
+        successful, reason = client.set('pid.kp', 20.0)
+        assert successful, reason
+        assert client.get('pid.kp') == pytest.approx(20.0)
+        u_after = feed(20)
+        assert u_after == pytest.approx(min(10.0, 5.0 + 20.0 * 0.1), abs=0.05)
+
+        for gain in ('pid.kp', 'pid.ki', 'pid.kd'):
+            check_refused(client, gain, [-1.0, float('nan')])
+        check_refused(client, 'pid.sample_time', [0.0, -0.01])
+        check_refused(client, 'gpc.move_weight', [-1.0])
+        check_refused(client, 'law', ['bang_bang'])
+        # Still the same law and gains: the command is as before the refused changes.
+        assert feed(10) == pytest.approx(u_after, abs=0.05)
+        assert controller.alive(), harness.outputs()
+
+
+def test_joint_sim_parameters_at_run_time(tmp_path: Path) -> None:
+    """A lower supply pressure set at run time lowers the muscle pressures (plant rebuilt at its
+    new centre equilibrium); Ts <= 0, a non-positive timeout, negative inertia are refused."""
+    from sensor_msgs.msg import FluidPressure
+
+    require_scripts('joint_sim')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        simulator = harness.start('joint_sim', params={'mode': 'realtime'})
+        observer.subscribe('muscle_pressure/agonist', FluidPressure)
+        client = ParameterClient(observer, 'joint_sim')
+        assert observer.wait_for_messages('muscle_pressure/agonist', 5, timeout=20.0), \
+            harness.outputs()
+        before = observer.received('muscle_pressure/agonist')[-1].message.fluid_pressure
+
+        successful, reason = client.set('pam.supply_pressure', 400000.0)
+        assert successful, reason
+        assert client.get('pam.supply_pressure') == pytest.approx(400000.0)
+        changed = time.monotonic()
+        assert observer.wait_for_messages('muscle_pressure/agonist', 20, timeout=10.0,
+                                          since=changed), harness.outputs()
+        after = observer.received('muscle_pressure/agonist')[-1].message.fluid_pressure
+        assert after < before - 20000.0, (before, after)
+
+        check_refused(client, 'pam.sample_time', [0.0, -0.01])
+        check_refused(client, 'command_timeout', [0.0, -1.0])
+        check_refused(client, 'pam.inertia', [-0.03])
+        check_refused(client, 'mode', ['turbo'])
+        assert simulator.alive(), harness.outputs()
