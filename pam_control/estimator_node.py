@@ -4,8 +4,10 @@ A thin shell around :class:`pam_control.mrls.MrlsEstimator`: it pairs each ``joi
 sample ``y(k)`` with the ``valve_applied`` voltage received before it (the voltage held over
 ``[t_(k-1), t_k)``, the ARX regressor of eq. 8; ``msg_conventions.md`` "Timing"), feeds the pair
 to the estimator and publishes the estimate on ``arx_params`` and its health on
-``mrls_diagnostics``. The message helpers here (labelled ``Float64MultiArray``, ``model.*``
-parameters) are shared with ``mvc_controller``.
+``mrls_diagnostics``. The two topics have no order between them: a sample that arrives before
+the voltage held over its period (no voltage since the previous sample) waits for it. The
+message helpers here (labelled ``Float64MultiArray``, ``model.*`` parameters) are shared with
+``mvc_controller``.
 """
 
 from __future__ import annotations
@@ -198,8 +200,10 @@ class MrlsEstimatorNode(Node):
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
         self._last_voltage: float | None = None
         self._voltages_since_sample = 0
+        self._pending: float | None = None      # y(k) whose voltage has not arrived yet [rad]
         self.dropped_inputs = 0
         self.unpaired_samples = 0
+        self.reordered_samples = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # valve_applied first: when both are ready in one wait, the older voltage is taken first.
         self.create_subscription(Float64, Topics.VALVE_APPLIED, self._on_valve_applied,
@@ -242,6 +246,13 @@ class MrlsEstimatorNode(Node):
                                       throttle_duration_sec=5.0)
             return
         self._last_voltage = voltage
+        if self._pending is not None:
+            # The sample overtook the voltage held before it (two topics, no order between
+            # them): this is its voltage.
+            pending, self._pending = self._pending, None
+            self.reordered_samples += 1
+            self._update(pending, voltage)
+            return
         self._voltages_since_sample += 1
 
     def _on_joint_state(self, message: JointState) -> None:
@@ -250,17 +261,27 @@ class MrlsEstimatorNode(Node):
             self.get_logger().warning(f'dropped joint_states: {reason}',
                                       throttle_duration_sec=5.0)
             return
+        if self._pending is not None:
+            # Two samples with no voltage between them: joint_sim publishes none (lost, or not
+            # running); the voltage held last is the best guess for the earlier one.
+            pending, self._pending = self._pending, None
+            self.unpaired_samples += 1
+            self._update(pending, self._last_voltage)
         if self._last_voltage is None:
-            self.unpaired_samples += 1
+            self.unpaired_samples += 1          # start-up: nothing applied before this sample
             self._publish()
-            return
-        if self._voltages_since_sample != 1:
-            # joint_sim publishes one valve_applied per period; none or several since the last
-            # sample (a lost or reordered message) make the eq. 8 pairing a guess: the voltage
-            # held last. Counted, so a bad link shows in the diagnostics.
-            self.unpaired_samples += 1
+        elif self._voltages_since_sample == 0:
+            self._pending = sample.position     # its voltage is still on the way
+        else:
+            if self._voltages_since_sample > 1:
+                self.unpaired_samples += 1      # a sample was lost: the newest voltage holds
+            self._update(sample.position, self._last_voltage)
+
+    def _update(self, y: float, voltage: float | None) -> None:
+        """Eq. 8 regression step with y(k) [rad] and the voltage held before it [V]."""
         self._voltages_since_sample = 0
-        self._estimator.update(sample.position, self._last_voltage)
+        if voltage is not None:
+            self._estimator.update(y, voltage)
         self._publish()
 
     def _publish(self) -> None:
@@ -272,9 +293,9 @@ class MrlsEstimatorNode(Node):
             if isinstance(value, (bool, int, float)):
                 names.append(item.name.rstrip('_'))
                 values.append(float(value))
-        names += ['dropped_messages', 'unpaired_samples']
+        names += ['dropped_messages', 'unpaired_samples', 'reordered_samples']
         values += [float(self._joint.dropped + self.dropped_inputs),
-                   float(self.unpaired_samples)]
+                   float(self.unpaired_samples), float(self.reordered_samples)]
         self._diagnostics_pub.publish(labelled_array(names, values))
 
 

@@ -212,7 +212,8 @@ def test_estimator_fed_by_arx_plant_recovers_it(loop: Any, estimate_offset: bool
     diagnostics = labelled(plant.diagnostics[-1])
     assert diagnostics['updates'] > 1000
     assert diagnostics['dropped_messages'] == 0
-    # Only the first sample has no voltage before it; lockstep leaves nothing else unpaired.
+    # Only the first sample has no voltage before it; a sample that overtook its voltage on
+    # the other topic (reordered_samples) waited for it and was paired right.
     assert diagnostics['unpaired_samples'] == 1, diagnostics
     assert abs(diagnostics['prediction_error']) < 1e-3
     # The data shrank C below its start, 100·I over 4 (5) parameters.
@@ -231,8 +232,10 @@ def test_bad_messages_dropped_counted_and_estimate_kept(loop: Any) -> None:
     bad = [joint_state(math.nan, 10.02), joint_state(math.inf, 10.03),
            joint_state(0.0, 10.04, name='other_joint'), JointState(),
            joint_state(0.0, 9.0)]
-    for message in bad:
+    for count, message in enumerate(bad, start=1):
+        # one at a time: the sensor-data QoS queue (depth 5, best effort) may drop a burst
         plant.states.publish(message)
+        assert wait_for(lambda: estimator._joint.dropped == count, 5.0), count
     plant.applied.publish(Float64(data=math.nan))
     assert wait_for(lambda: estimator._joint.dropped == len(bad)
                     and estimator.dropped_inputs == 1, 5.0)

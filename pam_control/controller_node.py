@@ -1,0 +1,339 @@
+"""The ``mvc_controller`` node: a self-tuning control law (MVC, GPC or PID) over topics.
+
+A thin shell around the laws of :mod:`pam_control.laws`: once per ``joint_states`` sample it
+takes the angle ``y(t_k)``, the reference over the horizon (from ``reference_preview``, indexed
+by time) and the newest model (``arx_params`` from ``mrls_estimator``, or the fixed model file),
+calls the law and publishes the valve voltage on ``valve_command`` and what it did on
+``controller_diagnostics`` (msg_conventions.md "Timing", step 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter, declare_model,
+                                        labelled_array, model_from_message)
+from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
+from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
+from pam_identify.arx import ArxModel, ModelError
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+                                prepare_ros_environment, refuse_invalid)
+
+__all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
+
+
+class ReferencePreview:
+    """The newest known future reference, sampled by absolute time.
+
+    ``times`` [s] strictly increasing, ``positions`` [rad]; a request beyond either end is held
+    at the end value (and reported), so any preview that covers the horizon gives the same
+    reference vector.
+    """
+
+    def __init__(self, times: np.ndarray, positions: np.ndarray) -> None:
+        self.times = times
+        self.positions = positions
+
+    @classmethod
+    def from_trajectory(cls, message: JointTrajectory, joint_name: str) -> ReferencePreview:
+        """Parse ``reference_preview``; raises ValueError naming what is wrong."""
+        if joint_name not in message.joint_names:
+            raise ValueError(f'no joint {joint_name!r} in {list(message.joint_names)}')
+        index = list(message.joint_names).index(joint_name)
+        if not message.points:
+            raise ValueError('preview without points')
+        start = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        times, positions = [], []
+        for point in message.points:
+            if index >= len(point.positions):
+                raise ValueError('preview point without a position')
+            times.append(start + point.time_from_start.sec
+                         + point.time_from_start.nanosec * 1e-9)
+            positions.append(float(point.positions[index]))
+        times_array, positions_array = np.array(times), np.array(positions)
+        if not np.all(np.isfinite(positions_array)):
+            raise ValueError('non-finite preview position')
+        if np.any(np.diff(times_array) <= 0.0):
+            raise ValueError('preview times not strictly increasing')
+        return cls(times_array, positions_array)
+
+    @classmethod
+    def constant(cls, time: float, position: float) -> ReferencePreview:
+        """A single set-point from ``reference``, held for all later times."""
+        return cls(np.array([time]), np.array([position]))
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, bool]:
+        """r at ``times`` (linear interpolation), and whether any time lay beyond the preview."""
+        tolerance = 1e-6
+        covered = times[0] >= self.times[0] - tolerance and times[-1] <= self.times[-1] + tolerance
+        return np.interp(times, self.times, self.positions), not covered
+
+
+class MvcControllerNode(Node):
+    """Self-tuning joint controller: ``joint_states`` + reference + model → ``valve_command``.
+
+    Parameters
+    ----------
+    **kwargs
+        Forwarded to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    ValueError
+        A parameter outside its range, or a malformed model file, at start.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('mvc_controller', **kwargs)
+        self.declare_parameter('joint_name', 'pam_joint', ParameterDescriptor(
+            description='name of the joint in JointState.name to control', read_only=True))
+        law = self.declare_parameter('law', 'gpc', ParameterDescriptor(
+            description='control law (one of: mvc, gpc, pid): mvc the paper\'s eqs. 21-32, '
+                        'gpc generalized predictive control (default), pid the baseline')).value
+        if law not in LAW_NAMES:
+            raise ValueError(f'parameter law must be one of {", ".join(LAW_NAMES)}, got {law!r}')
+        self._adaptive = self.declare_parameter('adaptive', True, ParameterDescriptor(
+            description='true: use the newest arx_params; false: the fixed model file')).value
+        self._model_timeout = self.declare_parameter(
+            'model_timeout', 0.5, ParameterDescriptor(
+                description='arx_params older than this are stale: the last model is kept and '
+                            'a warning says so [s]',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)]
+            )).value
+        self._configs = {name: declare_config(self, config_type(), f'{name}.')
+                         for name, config_type in CONFIG_TYPES.items()}
+        self._file_model = declare_model(self)
+        # arx_params carry only coefficients: the structure is that of the model file, or of
+        # the estimator's default model when neither node loaded one.
+        self._template = self._file_model or DEFAULT_INITIAL_MODEL
+        if self._file_model is None:
+            self.get_logger().warning(
+                'no model file loaded (model.a, model.b unset): arx_params are read with the '
+                'default structure (d=0, no integrator, Ts=0.01 s)'
+                + ('' if self._adaptive else '; adaptive is false, so mvc/gpc hold 5 V'))
+        if not math.isclose(self._configs['pid'].sample_time, self._template.sample_time):
+            self.get_logger().warning(
+                f'pid.sample_time {self._configs["pid"].sample_time} s differs from the model\'s '
+                f'Ts {self._template.sample_time} s: the PID integrates with its own value')
+        self._law_name = law
+        self._law = self._make_law(law, self._configs)
+        self._joint = JointStateFilter(self.get_parameter('joint_name').value)
+        self._estimate: ArxModel | None = None
+        self._estimate_time: float | None = None     # node clock [s] of the last arx_params
+        self._preview: ReferencePreview | None = None
+        self._reference: ReferencePreview | None = None
+        self._said: set[str] = set()
+        self._stale = False
+        self.counters = {'dropped_messages': 0, 'rejected_models': 0, 'preview_extended': 0,
+                         'law_errors': 0}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_subscription(Float64MultiArray, Topics.ARX_PARAMS, self._on_arx_params,
+                                 RELIABLE_QOS)
+        self.create_subscription(JointState, Topics.REFERENCE, self._on_reference, RELIABLE_QOS)
+        self.create_subscription(JointTrajectory, Topics.REFERENCE_PREVIEW, self._on_preview,
+                                 RELIABLE_QOS)
+        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
+                                 SENSOR_QOS)
+        self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
+        self._diagnostics_pub = self.create_publisher(
+            Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS)
+
+    # -- laws and parameters -------------------------------------------------------------------
+    @staticmethod
+    def _make_law(name: str, configs: dict[str, Any]) -> ControlLaw:
+        if name == 'mvc':   # its fallback is tuned by the gpc.* parameters
+            return make_law(name, configs[name], fallback=configs['gpc'])
+        return make_law(name, configs[name])
+
+    def _horizon(self) -> int:
+        """H of the reference vector: GPC's N2 (also MVC's fallback), at least d + 1."""
+        return max(self._configs['gpc'].horizon, self._template.delay + 1)
+
+    @property
+    def law(self) -> ControlLaw:
+        """The active control law (for tests and in-process tools)."""
+        return self._law
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        values = {p.name: p.value for p in parameters}
+        law = values.get('law', self._law_name)
+        if law not in LAW_NAMES:
+            return SetParametersResult(
+                successful=False, reason=f'law must be one of {", ".join(LAW_NAMES)}, got {law!r}')
+        timeout = values.get('model_timeout', self._model_timeout)
+        if not (isinstance(timeout, float) and math.isfinite(timeout) and timeout > 0.0):
+            return SetParametersResult(
+                successful=False, reason=f'model_timeout must be > 0 s, got {timeout!r}')
+        configs = dict(self._configs)
+        for name, config_type in CONFIG_TYPES.items():
+            result = refuse_invalid(config_type, f'{name}.')(parameters)
+            if not result.successful:
+                return result
+            changes = {key[len(name) + 1:]: value for key, value in values.items()
+                       if key.startswith(f'{name}.')}
+            changes = {key: tuple(value) if isinstance(
+                getattr(self._configs[name], key, None), tuple) else value
+                for key, value in changes.items()}
+            if changes:
+                try:
+                    configs[name] = dataclasses.replace(self._configs[name], **changes)
+                except (ValueError, TypeError) as err:
+                    return SetParametersResult(successful=False, reason=str(err))
+        new_law = self._law
+        if law != self._law_name or configs[law] is not self._configs[law] or (
+                law == 'mvc' and configs['gpc'] is not self._configs['gpc']):
+            try:
+                new_law = self._make_law(law, configs)
+            except (ValueError, TypeError) as err:
+                return SetParametersResult(successful=False, reason=str(err))
+        if new_law is not self._law:
+            self.get_logger().info(f'control law {law} (re)configured')
+        self._law, self._law_name, self._configs = new_law, law, configs
+        self._adaptive = values.get('adaptive', self._adaptive)
+        self._model_timeout = timeout
+        return SetParametersResult(successful=True)
+
+    # -- inputs --------------------------------------------------------------------------------
+    def _say_once(self, key: str, text: str) -> None:
+        if key not in self._said:
+            self._said.add(key)
+            self.get_logger().warning(text)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_arx_params(self, message: Float64MultiArray) -> None:
+        try:
+            model = model_from_message(message, self._template)
+        except (ModelError, ValueError) as err:
+            self.counters['rejected_models'] += 1
+            self.get_logger().warning(f'rejected arx_params: {err}', throttle_duration_sec=5.0)
+            return
+        if self._estimate is None:
+            self.get_logger().info('first arx_params received')
+        self._estimate = model
+        self._estimate_time = self._now()
+        if self._stale:
+            self._stale = False
+            self.get_logger().info('arx_params arrive again')
+
+    def _on_reference(self, message: JointState) -> None:
+        sample, reason = JointStateFilter(self._joint.joint_name).accept(message)
+        if sample is None:
+            self.counters['dropped_messages'] += 1
+            self.get_logger().warning(f'dropped reference: {reason}', throttle_duration_sec=5.0)
+            return
+        self._reference = ReferencePreview.constant(sample.time, sample.position)
+
+    def _on_preview(self, message: JointTrajectory) -> None:
+        try:
+            self._preview = ReferencePreview.from_trajectory(message, self._joint.joint_name)
+        except ValueError as err:
+            self.counters['dropped_messages'] += 1
+            self.get_logger().warning(f'dropped reference_preview: {err}',
+                                      throttle_duration_sec=5.0)
+
+    # -- one control step ----------------------------------------------------------------------
+    def _model(self) -> ArxModel | None:
+        if not self._adaptive:
+            return self._file_model
+        if self._estimate_time is not None and not self._stale and \
+                self._now() - self._estimate_time > self._model_timeout:
+            self._stale = True
+            self.get_logger().warning(
+                f'no arx_params for more than {self._model_timeout} s: keeping the last model')
+        return self._estimate
+
+    def _reference_vector(self, time: float) -> np.ndarray | None:
+        source = self._preview if self._preview is not None else self._reference
+        if source is None:
+            return None
+        times = time + self._template.sample_time * np.arange(self._horizon() + 1)
+        reference, extended = source.sample(times)
+        if extended and source is self._preview:
+            self.counters['preview_extended'] += 1
+        return reference
+
+    def _on_joint_state(self, message: JointState) -> None:
+        sample, reason = self._joint.accept(message)
+        if sample is None:
+            self.get_logger().warning(f'dropped joint_states: {reason}',
+                                      throttle_duration_sec=5.0)
+            return
+        model = self._model()
+        reference = self._reference_vector(sample.time)
+        voltage, holding, computed = VALVE_CENTRE, True, False
+        if reference is None:
+            self._say_once('holding-reference', 'no reference yet: holding the valve at 5 V')
+        else:
+            try:
+                # Without a model mvc/gpc return their hold voltage (5 V) and keep their history.
+                voltage = self._law.compute(sample.position, reference, model)
+                holding, computed = not self._law.diagnostics.model_ready, True
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
+                self.counters['law_errors'] += 1
+                self.get_logger().warning(f'{self._law_name} failed ({err}): 5 V',
+                                          throttle_duration_sec=5.0)
+            if computed and holding:
+                self._say_once('holding-model', f'no usable model yet for {self._law_name}: '
+                               'holding the valve at 5 V until arx_params (or, with adaptive: '
+                               'false, a model file) arrive')
+        if not math.isfinite(voltage):
+            self.counters['law_errors'] += 1
+            voltage = VALVE_CENTRE
+        voltage = min(max(float(voltage), VALVE_MIN), VALVE_MAX)
+        self._command_pub.publish(Float64(data=voltage))
+        self._publish_diagnostics(sample.position, reference, voltage, holding, computed)
+
+    def _publish_diagnostics(self, y: float, reference: np.ndarray | None, voltage: float,
+                             holding: bool, computed: bool) -> None:
+        error = float(reference[0] - y) if reference is not None else 0.0
+        unsaturated, saturated, fallback = voltage, False, False
+        if computed:
+            law = self._law.diagnostics
+            error, unsaturated = law.error, law.u_unsaturated
+            saturated, fallback = law.saturated, law.fallback
+        age = (self._now() - self._estimate_time) if self._estimate_time is not None else -1.0
+        counters = dict(self.counters)
+        counters['dropped_messages'] += self._joint.dropped
+        names = ['error', 'u_unsaturated', 'saturated', 'fallback', 'model_age', 'law',
+                 'holding', *counters]
+        values = [error, unsaturated, float(saturated), float(fallback), age,
+                  float(LAW_CODES[self._law_name]), float(holding),
+                  *(float(v) for v in counters.values())]
+        values = [v if math.isfinite(v) else 0.0 for v in values]
+        self._diagnostics_pub.publish(labelled_array(names, values))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the ``mvc_controller`` node until Ctrl-C or shutdown (ros2/demos talker style)."""
+    prepare_ros_environment()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = MvcControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as err:
+        print(f'mvc_controller: bad parameter: {err}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,344 @@
+"""The ``mvc_controller`` node over real DDS, closing loops with a test-side ARX plant.
+
+The plant side publishes ``joint_states`` (y(k)), waits for the node's ``valve_command`` and
+steps an :class:`~pam_sim.arx_plant.ArxPlant` with it: the lockstep of msg_conventions.md
+"Timing". The plant is an integrator with a pressure-like lag, ~5 rad/s per volt, the kind of
+joint the default PID gains are meant for.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any, Callable, Iterator
+
+import numpy as np
+import pytest
+
+from pam_identify.arx import ArxModel
+from test_estimator_node import Spinner, joint_state, labelled, wait_for
+
+pytestmark = pytest.mark.ros
+
+TS = 0.01  # s
+PLANT = ArxModel(a=(-0.9,), b=(0.005,), integrator=True)     # Δy: pole 0.9, 5 rad/(s·V)
+SET_POINT = 0.2  # rad
+MODEL_FILE = {'model.a': list(PLANT.a), 'model.b': list(PLANT.b), 'model.delay': 0,
+              'model.integrator': True, 'model.sample_time': TS}
+
+
+class ControllerSide:
+    """Publishers of the controller's inputs, recorders of its outputs."""
+
+    def __init__(self, context: Any) -> None:
+        from rclpy.node import Node
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64, Float64MultiArray
+        from trajectory_msgs.msg import JointTrajectory
+
+        from pam_sim.ros_common import RELIABLE_QOS
+
+        self.node = Node('controller_side', context=context)
+        self.states = self.node.create_publisher(JointState, 'joint_states', RELIABLE_QOS)
+        self.reference = self.node.create_publisher(JointState, 'reference', RELIABLE_QOS)
+        self.preview = self.node.create_publisher(JointTrajectory, 'reference_preview',
+                                                  RELIABLE_QOS)
+        self.arx_params = self.node.create_publisher(Float64MultiArray, 'arx_params',
+                                                     RELIABLE_QOS)
+        self.commands: list[float] = []
+        self.diagnostics: list[dict[str, float]] = []
+        self._lock = threading.Lock()
+        self.node.create_subscription(Float64, 'valve_command', self._on_command, RELIABLE_QOS)
+        self.node.create_subscription(Float64MultiArray, 'controller_diagnostics',
+                                      self._on_diagnostics, RELIABLE_QOS)
+
+    def _on_command(self, message: Any) -> None:
+        with self._lock:
+            self.commands.append(message.data)
+
+    def _on_diagnostics(self, message: Any) -> None:
+        with self._lock:
+            self.diagnostics.append(labelled(message))
+
+    def matched(self) -> bool:
+        publishers = (self.states, self.reference, self.preview, self.arx_params)
+        return (all(p.get_subscription_count() > 0 for p in publishers)
+                and self.node.count_publishers('valve_command') > 0
+                and self.node.count_publishers('controller_diagnostics') > 0)
+
+    def exchange(self, position: float, time_s: float, timeout: float = 2.0) -> float:
+        """Publish y(t_k); the valve voltage the controller answers with [V]."""
+        count = len(self.diagnostics)
+        self.states.publish(joint_state(position, time_s))
+        assert wait_for(lambda: len(self.diagnostics) > count and len(self.commands) > count,
+                        timeout), f'no valve_command for t = {time_s} s'
+        return self.commands[-1]
+
+    def set_point(self, position: float, time_s: float = 0.0) -> None:
+        self.reference.publish(joint_state(position, time_s))
+
+
+def make_controller(context: Any, overrides: dict[str, Any]) -> Any:
+    from rclpy.parameter import Parameter
+
+    from pam_control.controller_node import MvcControllerNode
+
+    return MvcControllerNode(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in overrides.items()])
+
+
+@pytest.fixture
+def loop(ros_context: Any) -> Iterator[Callable[..., tuple[Any, ControllerSide]]]:
+    started: list[Spinner] = []
+
+    def start(overrides: dict[str, Any]) -> tuple[Any, ControllerSide]:
+        controller = make_controller(ros_context, overrides)
+        side = ControllerSide(ros_context)
+        spinner = Spinner(ros_context, controller, side.node)
+        started.append(spinner.__enter__())
+        assert wait_for(side.matched, 20.0), 'controller and test side did not match'
+        return controller, side
+
+    yield start
+    for spinner in started:
+        spinner.__exit__()
+
+
+def close_loop(side: ControllerSide, samples: int, seed: int = 0) -> np.ndarray:
+    """Run the ARX plant against the controller for ``samples`` periods; the angles [rad]."""
+    from pam_sim.arx_plant import ArxPlant, ArxPlantParams
+
+    plant = ArxPlant(ArxPlantParams.from_model(PLANT, noise_std=1e-5), seed=seed)
+    measurement = plant.reset()
+    angles = []
+    for _ in range(samples):
+        angles.append(measurement.true_position)
+        voltage = side.exchange(measurement.position, measurement.time)
+        measurement = plant.step(voltage)
+    return np.array(angles)
+
+
+def test_holds_5v_without_model_says_so_once_then_controls(loop: Any, capfd: Any) -> None:
+    """gpc, adaptive: 5 V and holding=1 until arx_params arrive; then it acts on them; when
+    they stop for longer than model_timeout it keeps the last model and says so once."""
+    from pam_control.estimator_node import model_to_message
+
+    controller, side = loop({'law': 'gpc', 'model_timeout': 0.2})
+    side.set_point(SET_POINT)
+    for k in range(20):
+        assert side.exchange(0.0, 1.0 + k * TS) == 5.0
+    assert side.diagnostics[-1]['holding'] == 1.0
+    assert side.diagnostics[-1]['model_age'] == -1.0
+    side.arx_params.publish(model_to_message(PLANT, with_offset=False))
+    assert wait_for(lambda: controller._estimate is not None, 5.0)
+    voltage = side.exchange(0.0, 1.2)
+    assert voltage > 5.0, 'positive error and positive gain: the valve must open upwards'
+    assert side.diagnostics[-1]['holding'] == 0.0
+    time.sleep(0.3)                                         # let the model grow stale
+    assert 0.0 <= side.exchange(0.0, 1.21) <= 10.0
+    assert side.diagnostics[-1]['holding'] == 0.0          # the last model is kept
+    assert side.diagnostics[-1]['model_age'] > 0.2
+    side.exchange(0.0, 1.22)
+    err = capfd.readouterr().err
+    assert err.count('no usable model yet for gpc') == 1, err
+    assert err.count('keeping the last model') == 1, err
+
+
+def test_no_reference_holds_5v(loop: Any, capfd: Any) -> None:
+    controller, side = loop({'law': 'pid'})
+    assert [side.exchange(0.1, 2.0 + k * TS) for k in range(5)] == [5.0] * 5
+    assert side.diagnostics[-1]['holding'] == 1.0
+    assert capfd.readouterr().err.count('no reference yet') == 1
+
+
+def test_pid_closes_the_loop_over_topics(loop: Any) -> None:
+    """pid (no model needed): the plant reaches 0.2 rad within 2 % in 4 s and stays there.
+
+    Gains for this plant (crossover near 10 rad/s, below its 10.5 rad/s lag; a slow integral).
+    """
+    controller, side = loop({'law': 'pid', 'pid.kp': 2.0, 'pid.ki': 0.2, 'pid.kd': 0.05})
+    side.set_point(SET_POINT)
+    angles = close_loop(side, 400)
+    assert np.all(np.abs(angles[-100:] - SET_POINT) <= 0.02 * SET_POINT), angles[-100:]
+    assert side.diagnostics[-1]['holding'] == 0.0
+    assert side.diagnostics[-1]['law'] == 2.0
+    assert all(0.0 <= u <= 10.0 for u in side.commands)
+
+
+def test_fixed_model_gpc_uses_the_file_model(loop: Any) -> None:
+    """gpc with adaptive: false runs on model.* from the start, ignores arx_params (a wrong
+    model is published), and reaches the set-point of a preview that ended long before."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pam_control.estimator_node import model_to_message
+
+    controller, side = loop({'law': 'gpc', 'adaptive': False, **MODEL_FILE})
+    wrong = ArxModel(a=(0.5,), b=(-0.05,), integrator=True)
+    side.arx_params.publish(model_to_message(wrong, with_offset=False))
+    preview = JointTrajectory(joint_names=['pam_joint'])
+    for i in range(51):     # r(t) = SET_POINT for t in [0, 0.5] s
+        preview.points.append(JointTrajectoryPoint(
+            positions=[SET_POINT], time_from_start=Duration(nanosec=i * 10_000_000)))
+    side.preview.publish(preview)
+    assert wait_for(lambda: controller._preview is not None
+                    and controller._estimate is not None, 5.0)
+    angles = close_loop(side, 300)
+    assert side.diagnostics[0]['holding'] == 0.0
+    assert np.all(np.abs(angles[-50:] - SET_POINT) <= 0.02 * SET_POINT), angles[-50:]
+    assert side.diagnostics[-1]['preview_extended'] > 200
+
+
+@pytest.mark.parametrize('name, value, fragment', [
+    ('pid.kp', -1.0, 'pid.kp'),
+    ('pid.ki', -0.1, 'pid.ki'),
+    ('gpc.horizon', 0, 'gpc.horizon'),
+    ('gpc.prediction_start', 30, 'prediction_start'),
+    ('gpc.observer', [-1.5], 'observer'),
+    ('law', 'lqr', 'law'),
+    ('model_timeout', -1.0, 'model_timeout'),
+])
+def test_invalid_parameter_refused_with_reason_nothing_changed(
+        loop: Any, name: str, value: Any, fragment: str) -> None:
+    from rclpy.parameter import Parameter
+
+    controller, side = loop({'law': 'pid'})
+    law, before = controller.law, controller.get_parameter(name).value
+    result = controller.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert fragment in result.reason, result.reason
+    assert controller.get_parameter(name).value == before
+    assert controller.law is law
+
+
+def test_valid_parameter_takes_effect(loop: Any) -> None:
+    """A new PID gain rebuilds the law; switching law at run time works; both over topics."""
+    from rclpy.parameter import Parameter
+
+    controller, side = loop({'law': 'pid'})
+    side.set_point(SET_POINT)
+    base = side.exchange(0.0, 3.0) - 5.0
+    result = controller.set_parameters([Parameter('pid.kp', value=2.0 * controller.law.config.kp)])
+    assert result[0].successful, result[0].reason
+    assert controller.law.config.kp == pytest.approx(2.0 * math.degrees(0.015))
+    doubled = side.exchange(0.0, 3.01) - 5.0
+    assert doubled > 1.5 * base, (base, doubled)
+    result = controller.set_parameters([Parameter('law', value='gpc')])
+    assert result[0].successful, result[0].reason
+    assert controller.law.name == 'gpc'
+    assert side.exchange(0.0, 3.02) == 5.0                  # gpc has no model yet
+    assert side.diagnostics[-1]['law'] == 1.0
+
+
+def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
+    """NaN/inf angles, empty or foreign JointStates, old stamps, bad references, previews and
+    arx_params are dropped and counted; every command stays finite in [0, 10] V."""
+    from builtin_interfaces.msg import Duration
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pam_control.estimator_node import labelled_array, model_to_message
+
+    controller, side = loop({'law': 'gpc'})
+    side.set_point(SET_POINT)
+    side.arx_params.publish(model_to_message(PLANT, with_offset=False))
+    assert wait_for(lambda: controller._estimate is not None, 5.0)
+    side.exchange(0.0, 5.0)
+    bad_states = [joint_state(math.nan, 5.01), joint_state(math.inf, 5.02),
+                  joint_state(-math.inf, 5.03), JointState(),
+                  joint_state(0.0, 5.04, name='other'), joint_state(0.0, 4.0)]
+    for count, message in enumerate(bad_states, start=1):
+        # one at a time: the sensor-data QoS queue (depth 5, best effort) may drop a burst
+        side.states.publish(message)
+        assert wait_for(lambda: controller._joint.dropped == count, 5.0), count
+    for position in (math.nan, math.inf):
+        side.set_point(position, 5.0)
+    bad_preview = JointTrajectory(joint_names=['pam_joint'], points=[
+        JointTrajectoryPoint(positions=[math.nan], time_from_start=Duration())])
+    side.preview.publish(bad_preview)
+    side.preview.publish(JointTrajectory(joint_names=['other']))
+    side.preview.publish(JointTrajectory(joint_names=['pam_joint']))
+    for garbage in (Float64MultiArray(data=[1.0, 2.0]),
+                    labelled_array(['a1', 'b1'], [math.nan, 0.1]),
+                    labelled_array(['b1', 'a1'], [0.1, -0.9]),
+                    labelled_array(['x1', 'y1'], [0.1, 0.2])):
+        side.arx_params.publish(garbage)
+    expected = len(bad_states) + 2 + 3
+    assert wait_for(lambda: controller._joint.dropped == len(bad_states)
+                    and controller.counters['dropped_messages'] == 5
+                    and controller.counters['rejected_models'] == 4, 5.0), controller.counters
+    side.set_point(1e300, 5.0)                              # finite, absurd: saturates
+    for k in range(10):
+        side.exchange(0.0, 5.05 + k * TS)
+    assert all(math.isfinite(u) and 0.0 <= u <= 10.0 for u in side.commands)
+    assert side.diagnostics[-1]['dropped_messages'] == expected
+    assert side.diagnostics[-1]['rejected_models'] == 4
+    assert all(math.isfinite(v) for v in side.diagnostics[-1].values())
+
+
+def test_preview_is_indexed_by_time() -> None:
+    """Any preview covering t_k .. t_k + H·Ts gives the same reference; past its end the last
+    value is held and reported."""
+    from pam_control.controller_node import ReferencePreview
+
+    def ramp(t0: float, points: int) -> ReferencePreview:
+        times = t0 + TS * np.arange(points)
+        return ReferencePreview(times, 0.3 * times)
+
+    wanted = 2.0 + TS * np.arange(21)
+    early, extended_early = ramp(1.95, 51).sample(wanted)
+    exact, extended_exact = ramp(2.0, 21).sample(wanted)
+    assert not extended_early and not extended_exact
+    np.testing.assert_allclose(early, exact, atol=1e-12)
+    np.testing.assert_allclose(exact, 0.3 * wanted, atol=1e-12)
+    short, extended = ramp(2.0, 11).sample(wanted)
+    assert extended
+    np.testing.assert_allclose(short[10:], 0.3 * (2.0 + 10 * TS))
+
+
+@pytest.mark.parametrize('args, fragment', [
+    (['-p', 'law:=lqr'], 'law'),
+    (['-p', 'pid.kp:=-1.0'], 'pid.kp'),
+    (['-p', 'model.b:=[0.1]'], "'a'"),
+], ids=['unknown-law', 'negative-gain', 'model-without-a'])
+def test_bad_parameter_at_start_exits_2(args: list[str], fragment: str, capfd: Any) -> None:
+    from pam_control.controller_node import main
+
+    assert main(['--ros-args', *args]) == 2
+    assert fragment in capfd.readouterr().err
+
+
+def flatten(tree: dict[str, Any], prefix: str = '') -> dict[str, Any]:
+    """``{'pid': {'kp': 1}}`` → ``{'pid.kp': 1}``, as ROS reads a parameter file."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[f'{prefix}{key}'] = value
+    return flat
+
+
+def test_params_file_loads_and_names_only_declared_parameters() -> None:
+    from pathlib import Path
+
+    import rclpy
+    import yaml
+    from rclpy.context import Context
+
+    from pam_control.controller_node import MvcControllerNode
+
+    path = Path(__file__).resolve().parents[1] / 'params' / 'mvc_controller.yaml'
+    (section,) = yaml.safe_load(path.read_text()).values()
+    context = Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file', str(path),
+                                      '-r', '__ns:=/pam'])
+    try:
+        node = MvcControllerNode(context=context)
+        for name, value in flatten(section['ros__parameters']).items():
+            assert node.get_parameter(name).value == pytest.approx(value), name
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
