@@ -108,8 +108,10 @@ def wait_until():
 def ros_subprocess_env(tmp_path) -> Iterator[dict]:
     """The environment for a console-script subprocess: loopback, this session's domain.
 
-    At teardown Fast DDS's own ``fastdds shm clean`` removes the shared-memory segments no live
-    process holds any more (a killed subprocess leaves its segments behind).
+    The subprocess uses Fast DDS's UDPv4 transport only, so it creates no shared-memory
+    segments another session's clean-up could remove under it (nor leaves any when killed);
+    at teardown Fast DDS's own ``fastdds shm clean`` still removes any segment no live process
+    holds any more.
     """
     import subprocess
     import sys
@@ -117,7 +119,7 @@ def ros_subprocess_env(tmp_path) -> Iterator[dict]:
 
     bin_dir = str(Path(sys.executable).parent)
     env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_LOG_DIR=str(tmp_path / 'ros_log'),
+               ROS_LOG_DIR=str(tmp_path / 'ros_log'), FASTDDS_BUILTIN_TRANSPORTS='UDPv4',
                PATH=bin_dir + os.pathsep + os.environ.get('PATH', ''))
     env.pop('ROS_LOCALHOST_ONLY', None)
     try:
