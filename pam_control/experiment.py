@@ -1,0 +1,578 @@
+"""``pam_experiment``: run scenarios through the whole loop in one process; record, measure, plot.
+
+Usage::
+
+    pam_experiment SCENARIO... [--law mvc|gpc|pid] [--compare mvc,gpc,pid] [--model MODEL.yaml]
+                   [--seed S] [--output DIR] [--storage mcap|sqlite3] [--no-bag]
+                   [--executor events|single] [--timeout SECONDS]
+
+``SCENARIO`` is a file or a name from ``params/scenarios`` (``ladder``, ``sine``, ...). Every run
+hosts ``joint_sim`` (lockstep, publishing ``/clock``), ``mrls_estimator``, ``mvc_controller``,
+``trajectory_generator``, ``bag_recorder`` and a logger as nodes of ONE process on one rclpy
+executor in a private context and a ROS domain of its own; the nodes talk over DDS (loopback)
+as they would across processes. A PRBS scenario runs open loop (no estimator, no controller).
+It writes, under ``DIR`` (default ``experiment_output``):
+
+* ``<scenario>/<law>/bag`` — the rosbag2 of the run (unless ``--no-bag``),
+* ``<scenario>/<law>/run.png`` — reference and angle, error, valve voltage, a1 a2 b1 b2 … over
+  time (the paper's Figures 10–15), ``<scenario>/compare.png`` with ``--compare``,
+* ``metrics.json`` — per scenario and law: RMS and max error, overshoot, 2 % settling and
+  steady-state error per step, control effort, recovery per disturbance, whether the MVC
+  fallback was used, divergence (angles in degrees, the paper's unit; key names carry units).
+
+Errors (unknown scenario, bad file, a node refusing a parameter, a stalled loop) print one line
+``pam_experiment: error: ...`` and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from pam_control.metrics import TrackingMetrics, evaluate
+from pam_control.plots import RunSeries, plot_comparison, plot_run
+from pam_control.scenario import LAWS, Scenario, ScenarioError, find_scenario
+from pam_control.trajectory import TrajectoryConfig, make_trajectory
+from pam_identify.arx import ArxModel, ModelError
+from pam_identify.model_file import MODEL_PARAMETER_PREFIX, load_model, model_to_parameters
+from pam_sim.parameters import ConfigError
+
+__all__ = ['ExperimentError', 'RunResult', 'run_scenario', 'write_results', 'comparison_table',
+           'experiment', 'main', 'EXECUTORS', 'OPEN_LOOP']
+
+PROG = 'pam_experiment'
+EXECUTORS = ('events', 'single')
+OPEN_LOOP = 'open_loop'
+EXIT_BAD_INPUT = 2
+#: Topics recorded with their types, subscribed before the simulator starts so none is missed.
+RECORDED_TOPICS = {
+    'joint_states': 'sensor_msgs/msg/JointState', 'valve_command': 'std_msgs/msg/Float64',
+    'valve_applied': 'std_msgs/msg/Float64', 'reference': 'sensor_msgs/msg/JointState',
+    'arx_params': 'std_msgs/msg/Float64MultiArray', 'load_torque': 'std_msgs/msg/Float64',
+    'muscle_pressure/agonist': 'sensor_msgs/msg/FluidPressure',
+    'muscle_pressure/antagonist': 'sensor_msgs/msg/FluidPressure',
+    'mrls_diagnostics': 'std_msgs/msg/Float64MultiArray',
+    'controller_diagnostics': 'std_msgs/msg/Float64MultiArray',
+}
+
+
+class ExperimentError(RuntimeError):
+    """A run could not be set up or did not finish (the message says which and why)."""
+
+
+@dataclass
+class RunResult:
+    """One scenario run with one law: the signals, the figures and how the run went."""
+
+    scenario: Scenario
+    law: str
+    series: RunSeries
+    metrics: TrackingMetrics
+    fallback_used: bool = False
+    fallback_fraction: float = 0.0
+    bag: Path | None = None
+    wall_seconds: float = 0.0
+    estimator_diagnostics: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def speed(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.metrics.duration / self.wall_seconds if self.wall_seconds > 0 else math.inf
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary for ``metrics.json``."""
+        summary = self.metrics.to_dict()
+        summary.update({
+            'law': self.law, 'seed': self.scenario.seed,
+            'fallback_used': self.fallback_used, 'fallback_fraction': self.fallback_fraction,
+            'bag': str(self.bag) if self.bag else None,
+            'wall_seconds': round(self.wall_seconds, 3),
+            'real_time_factor': round(self.speed, 2),
+            'estimator': self.estimator_diagnostics,
+        })
+        return summary
+
+
+def _model_parameters(model: ArxModel | None) -> list[tuple[str, Any]]:
+    if model is None:
+        return []
+    return [(f'{MODEL_PARAMETER_PREFIX}.{key}', value)
+            for key, value in model_to_parameters(model).items()]
+
+
+def _typed(value: Any) -> Any:
+    """Numbers in lists as floats when any is a float (ROS arrays are homogeneous)."""
+    if isinstance(value, (list, tuple)):
+        items = list(value)
+        if any(isinstance(v, float) for v in items) and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
+            return [float(v) for v in items]
+        return items
+    return value
+
+
+def _trajectory_parameters(config: TrajectoryConfig) -> list[tuple[str, Any]]:
+    return [(f.name, list(getattr(config, f.name)) if isinstance(getattr(config, f.name), tuple)
+             else getattr(config, f.name)) for f in fields(config)]
+
+
+def _disturbance_parameters(disturbance: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    values = []
+    for key, value in disturbance.items():
+        if key == 'change_names':
+            values.append((f'disturbance.{key}', [str(v) for v in value]))
+        elif isinstance(value, (list, tuple)):
+            values.append((f'disturbance.{key}', [float(v) for v in value]))
+        else:
+            values.append((f'disturbance.{key}', float(value)))
+    return values
+
+
+def _plant_parameters(plant: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    from pam_sim.plant import PamJointParams
+
+    defaults = PamJointParams()
+    values = []
+    for key, value in plant.items():
+        default = getattr(defaults, key)
+        if isinstance(default, float) and not isinstance(value, bool):
+            value = float(value)
+        values.append((f'pam.{key}', value))
+    return values
+
+
+class _Logger:
+    """Collects the loop's signals from a node of its own; completes ``done`` at the end."""
+
+    def __init__(self, node: Any, samples: int, done: Any) -> None:
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64, Float64MultiArray
+
+        from pam_sim.ros_common import RELIABLE_QOS, Topics
+
+        self.node = node
+        self.samples = samples
+        self.done = done
+        self.times: list[float] = []
+        self.angles: list[float] = []
+        self.voltages: list[float] = []
+        self.loads: list[float] = []
+        self.parameters: list[list[float]] = []
+        self.parameter_names: list[str] = []
+        self.fallbacks: list[float] = []
+        self.estimator: dict[str, float] = {}
+        # Labelled arrays are kept as CDR bytes during the run and decoded afterwards: building
+        # a Float64MultiArray in Python costs more than the rest of a logger callback.
+        self._raw: dict[str, list[bytes]] = {Topics.ARX_PARAMS: [],
+                                             Topics.CONTROLLER_DIAGNOSTICS: [],
+                                             Topics.ESTIMATOR_DIAGNOSTICS: []}
+        node.create_subscription(JointState, Topics.JOINT_STATES, self._on_state, RELIABLE_QOS)
+        node.create_subscription(Float64, Topics.VALVE_APPLIED,
+                                 lambda m: self.voltages.append(m.data), RELIABLE_QOS)
+        node.create_subscription(Float64, Topics.LOAD_TORQUE,
+                                 lambda m: self.loads.append(m.data), RELIABLE_QOS)
+        for topic, store in self._raw.items():
+            node.create_subscription(Float64MultiArray, topic, store.append, RELIABLE_QOS,
+                                     raw=True)
+
+    def decode(self) -> None:
+        """Decode the labelled arrays received (after the run)."""
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import Float64MultiArray
+
+        from pam_sim.ros_common import Topics
+
+        handlers = {Topics.ARX_PARAMS: self._on_params,
+                    Topics.CONTROLLER_DIAGNOSTICS: self._on_controller}
+        for topic, handler in handlers.items():
+            for data in self._raw[topic]:
+                handler(deserialize_message(data, Float64MultiArray))
+        if self._raw[Topics.ESTIMATOR_DIAGNOSTICS]:
+            self._on_estimator(deserialize_message(self._raw[Topics.ESTIMATOR_DIAGNOSTICS][-1],
+                                                   Float64MultiArray))
+
+    @staticmethod
+    def _labelled(message: Any) -> tuple[list[str], list[float]]:
+        names = message.layout.dim[0].label.split(',') if message.layout.dim else []
+        return names, list(message.data)
+
+    def _on_state(self, message: Any) -> None:
+        if len(self.times) >= self.samples:
+            return
+        self.times.append(message.header.stamp.sec + message.header.stamp.nanosec / 1e9)
+        self.angles.append(message.position[0] if message.position else math.nan)
+        if len(self.times) >= self.samples and not self.done.done():
+            self.done.set_result(True)
+
+    def _on_params(self, message: Any) -> None:
+        names, values = self._labelled(message)
+        if not self.parameter_names:
+            self.parameter_names = names
+        if names == self.parameter_names:
+            self.parameters.append(values)
+
+    def _on_controller(self, message: Any) -> None:
+        names, values = self._labelled(message)
+        if 'fallback' in names and len(values) == len(names):
+            self.fallbacks.append(values[names.index('fallback')])
+
+    def _on_estimator(self, message: Any) -> None:
+        names, values = self._labelled(message)
+        if len(names) == len(values):
+            self.estimator = dict(zip(names, values))
+
+
+def _make_executor(kind: str, context: Any) -> Any:
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)
+
+
+def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel | None = None,
+                 seed: int | None = None, output_dir: Path | None = None,
+                 storage: str = 'mcap', record_bag: bool = True, executor: str = 'events',
+                 wall_timeout: float | None = None,
+                 controller_overrides: Mapping[str, Any] | None = None,
+                 preview_decimation: int = 10, log: bool = True) -> RunResult | None:
+    """Run ``scenario`` with control law ``law`` through the whole loop in this process.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to run; a PRBS scenario runs open loop (``law`` is ignored).
+    law : {'mvc', 'gpc', 'pid'}, optional
+        Control law; default the scenario's ``law``, else ``gpc``.
+    model : ArxModel, optional
+        Initial model for estimator and controller (a ``pam_identify --out`` file); default the
+        nodes' own defaults.
+    seed : int, optional
+        Plant noise seed, overriding the scenario's.
+    output_dir : pathlib.Path, optional
+        Where ``bag`` goes (replaced if present); required when ``record_bag``.
+    storage, record_bag : str, bool
+        rosbag2 storage plugin and whether to record at all.
+    executor : {'events', 'single'}
+        rclpy's ``EventsExecutor`` (fast: ≈ 0.15 ms per step of overhead) or the
+        ``SingleThreadedExecutor`` (≈ 0.9 ms).
+    wall_timeout : float, optional
+        Give up after this many wall-clock seconds [s]; default ``60 + 10 · duration``.
+    controller_overrides : mapping, optional
+        Extra ``mvc_controller`` parameters (e.g. ``{'adaptive': False}``), applied last.
+    preview_decimation : int
+        The generator publishes its preview every n-th period (it is indexed by time; n = 10
+        with H = 50 covers a horizon of 41 samples and saves ≈ 0.15 ms per step).
+    log : bool
+        Collect the signals and return a :class:`RunResult`; without (benchmarks), only the
+        loop runs and None is returned.
+
+    Raises
+    ------
+    ExperimentError
+        A node refused its parameters, or the loop did not reach the end within the timeout.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.exceptions import ParameterException
+    from rclpy.parameter import Parameter
+    from rclpy.task import Future
+
+    from pam_control.trajectory_node import TrajectoryGeneratorNode
+    from pam_sim.ros_common import prepare_ros_environment
+
+    if executor not in EXECUTORS:
+        raise ExperimentError(f'executor must be one of {", ".join(EXECUTORS)}, got {executor!r}')
+    open_loop = scenario.open_loop
+    law = OPEN_LOOP if open_loop else (law or scenario.law or 'gpc')
+    if law not in LAWS + (OPEN_LOOP,):
+        raise ExperimentError(f'law must be one of {", ".join(LAWS)}, got {law!r}')
+    if seed is not None:
+        scenario = replace(scenario, seed=seed)
+    sample_time = 0.01
+    samples = int(round(scenario.duration / sample_time)) + 1
+    timeout = wall_timeout if wall_timeout is not None else 60.0 + 10.0 * scenario.duration
+    bag_path = None
+    if record_bag:
+        if output_dir is None:
+            raise ExperimentError('recording a bag needs an output directory')
+        bag_path = Path(output_dir) / 'bag'
+        if bag_path.exists():
+            shutil.rmtree(bag_path)
+        bag_path.parent.mkdir(parents=True, exist_ok=True)
+
+    def overrides(pairs: Sequence[tuple[str, Any]], sim_time: bool = True) -> list[Any]:
+        items = [Parameter(name, value=_typed(value)) for name, value in pairs]
+        return items + ([Parameter('use_sim_time', value=True)] if sim_time else [])
+
+    prepare_ros_environment(isolate_domain=True)
+    context = Context()
+    rclpy.init(context=context, args=[])
+    nodes: list[Any] = []
+    spinner = None
+    started = time.perf_counter()
+    try:
+        def add(factory: Callable[..., Any], name: str, pairs: Sequence[tuple[str, Any]],
+                sim_time: bool = True) -> Any:
+            try:
+                node = factory(context=context, parameter_overrides=overrides(pairs, sim_time))
+            except (ValueError, TypeError, ConfigError, ModelError, ParameterException) as err:
+                raise ExperimentError(f'{scenario.name}: {name} refused its parameters: '
+                                      f'{err}') from None
+            except Exception as err:  # noqa: BLE001 - rclpy parameter exceptions and the like
+                raise ExperimentError(f'{scenario.name}: {name} could not start: '
+                                      f'{type(err).__name__}: {err}') from None
+            nodes.append(node)
+            return node
+
+        done = Future()
+        logger = None
+        if log:
+            logger_node = add(lambda **kw: rclpy.create_node('experiment_logger', **kw),
+                              'experiment_logger', [])
+            logger = _Logger(logger_node, samples, done)
+        if record_bag:
+            from pam_identify.bag_recorder_node import BagRecorderNode
+            add(BagRecorderNode, 'bag_recorder',
+                [('output', str(bag_path)), ('storage', storage),
+                 ('topics', list(RECORDED_TOPICS)), ('types', list(RECORDED_TOPICS.values()))])
+        add(TrajectoryGeneratorNode, 'trajectory_generator',
+            _trajectory_parameters(scenario.trajectory)
+            + [('sample_time', sample_time), ('preview_decimation', preview_decimation)])
+        model_pairs = _model_parameters(model)
+        if not open_loop:
+            from pam_control.controller_node import MvcControllerNode
+            from pam_control.estimator_node import MrlsEstimatorNode
+            add(MrlsEstimatorNode, 'mrls_estimator',
+                model_pairs + list(scenario.estimator.items()))
+            add(MvcControllerNode, 'mvc_controller',
+                model_pairs + [('law', law)] + list(scenario.controller.items())
+                + list((controller_overrides or {}).items()))
+        from pam_sim.joint_sim_node import JointSimNode
+        # joint_states readers: logger, generator (prbs) or estimator + controller, recorder.
+        readers = int(log) + (1 if open_loop else 2) + int(record_bag)
+        simulator_parameters = (
+            [('plant', 'pam'), ('mode', 'lockstep'), ('seed', scenario.seed),
+             ('duration', scenario.duration), ('start_subscribers', readers),
+             ('start_publishers', 1)]
+            + _plant_parameters(scenario.plant) + _disturbance_parameters(scenario.disturbance))
+        simulator = add(JointSimNode, 'joint_sim', simulator_parameters, sim_time=False)
+        spinner = _make_executor(executor, context)
+        for node in nodes:
+            spinner.add_node(node)
+        started = time.perf_counter()
+        spinner.spin_until_future_complete(simulator.finished_future, timeout_sec=timeout)
+        wall = time.perf_counter() - started
+        if simulator.finished_future.done() and log:
+            # the last messages may still be queued for the logger
+            spinner.spin_until_future_complete(done, timeout_sec=5.0)
+        if not simulator.finished_future.done() or (log and not done.done()):
+            reached = simulator.measurement.time
+            raise ExperimentError(
+                f'{scenario.name} ({law}): the loop stalled at t = {reached:.2f} s of '
+                f'{scenario.duration:g} s after {wall:.0f} s wall time')
+    finally:
+        if spinner is not None:
+            spinner.shutdown()
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if logger is None:
+        return None
+    logger.decode()
+    return _result(scenario, law, logger, bag_path, wall)
+
+
+def _result(scenario: Scenario, law: str, logger: _Logger, bag: Path | None,
+            wall: float) -> RunResult:
+    n = min(len(logger.times), len(logger.voltages))
+    t = np.array(logger.times[:n])
+    angle = np.array(logger.angles[:n])
+    voltage = np.array(logger.voltages[:n])
+    trajectory = make_trajectory(scenario.trajectory)
+    reference = trajectory.position(t)
+    parameters = np.array(logger.parameters[:n]) if logger.parameters else None
+    load = np.array(logger.loads[:n]) if logger.loads else None
+    series = RunSeries(t, reference, angle, voltage, parameters, logger.parameter_names, load)
+    config = scenario.metrics
+    if scenario.open_loop:
+        # nothing tracks the reference: only a non-finite sample counts as divergence
+        config = replace(config, divergence_threshold=10.0)
+    metrics = evaluate(t, reference, angle, voltage, step_times=trajectory.step_times(),
+                       disturbances=scenario.disturbance_events(), config=config)
+    fallbacks = np.array(logger.fallbacks)
+    keep = ('updates', 'dead_zone_skips', 'projections', 'resets', 'skipped_nonfinite')
+    return RunResult(
+        scenario=scenario, law=law, series=series, metrics=metrics,
+        fallback_used=bool(np.any(fallbacks > 0.5)),
+        fallback_fraction=float(np.mean(fallbacks > 0.5)) if fallbacks.size else 0.0,
+        bag=bag, wall_seconds=wall,
+        estimator_diagnostics={k: v for k, v in logger.estimator.items() if k in keep})
+
+
+def run_title(result: RunResult) -> str:
+    """Plot title naming scenario, law, figure and the headline figures."""
+    s = result.scenario
+    figure = f' (cf. paper Figure {s.figure})' if s.figure else ''
+    rms = math.degrees(result.metrics.rms_error)
+    fallback = ', MVC fallback used' if result.fallback_used else ''
+    diverged = ', DIVERGED' if result.metrics.diverged else ''
+    return f'{s.name} — {result.law}{figure}: RMS error {rms:.2f}°{fallback}{diverged}'
+
+
+def write_results(results: Sequence[RunResult], output_dir: Path) -> Path:
+    """Write ``run.png`` per run, ``compare.png`` per multi-law scenario and ``metrics.json``."""
+    output_dir.mkdir(parents=True, exist_ok=True)
+    by_scenario: dict[str, dict[str, RunResult]] = {}
+    for result in results:
+        by_scenario.setdefault(result.scenario.name, {})[result.law] = result
+        plot_run(result.series, output_dir / result.scenario.name / result.law / 'run.png',
+                 run_title(result), result.scenario.disturbance_events())
+    document: dict[str, Any] = {'angle_unit': 'deg', 'scenarios': {}}
+    for name, runs in by_scenario.items():
+        first = next(iter(runs.values())).scenario
+        document['scenarios'][name] = {
+            'description': first.description, 'figure': first.figure,
+            'duration_s': first.duration,
+            'laws': {law: result.summary() for law, result in runs.items()}}
+        if len(runs) > 1:
+            plot_comparison({law: r.series for law, r in runs.items()},
+                            output_dir / name / 'compare.png', f'{name}: {", ".join(runs)}',
+                            first.disturbance_events())
+    path = output_dir / 'metrics.json'
+    path.write_text(json.dumps(document, indent=2, allow_nan=False))
+    return path
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    return '—' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
+
+
+def comparison_table(results: Sequence[RunResult]) -> str:
+    """A Markdown table of the headline figures, one row per scenario and law."""
+    lines = ['| scenario | law | RMS [deg] | max [deg] | overshoot [%] | settling [s] | '
+             's.s. error [deg] | recovery [s] | effort [V rms] | saturated | fallback | '
+             'diverged |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+    for r in results:
+        m = r.metrics
+        steps = m.steps
+        overshoot = max((s.overshoot_percent for s in steps), default=None)
+        settling = (None if any(s.settling_time is None for s in steps)
+                    else max((s.settling_time for s in steps), default=None))
+        sse = max((s.steady_state_error for s in steps), default=m.final_error)
+        onsets = [d for d in m.disturbances if d.label.endswith(' on') or '->' in d.label]
+        recovery = (None if any(d.recovery_time is None for d in onsets)
+                    else max((d.recovery_time for d in onsets), default=None))
+        recovery_text = _fmt(recovery) if onsets else ''
+        lines.append(
+            f'| {r.scenario.name} | {r.law} | {_fmt(math.degrees(m.rms_error))} | '
+            f'{_fmt(math.degrees(m.max_error))} | {_fmt(overshoot, 1) if steps else ""} | '
+            f'{_fmt(settling) if steps else ""} | {_fmt(math.degrees(sse), 3)} | '
+            f'{recovery_text} | {_fmt(m.effort_rms)} | {m.saturation_fraction:.0%} | '
+            f'{"yes" if r.fallback_used else "no"} | {"YES" if m.diverged else "no"} |')
+    return '\n'.join(lines)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2
+        print(f'{PROG}: error: {message}', file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface of ``pam_experiment``."""
+    parser = _Parser(
+        prog=PROG, description='Run scenarios through the whole loop (joint_sim lockstep, '
+        'mrls_estimator, mvc_controller, trajectory_generator, bag_recorder) in one process; '
+        'write metrics.json and plots.')
+    parser.add_argument('scenarios', nargs='+', metavar='SCENARIO',
+                        help='scenario file or name from params/scenarios')
+    parser.add_argument('--law', choices=LAWS, help="control law (default: the scenario's)")
+    parser.add_argument('--compare', metavar='LAWS',
+                        help='comma-separated laws to run on each scenario, e.g. mvc,gpc,pid')
+    parser.add_argument('--model', type=Path, metavar='MODEL.yaml',
+                        help='initial model for estimator and controller (pam_identify --out)')
+    parser.add_argument('--fixed-model', action='store_true',
+                        help='run the controller on the fixed --model (adaptive: false)')
+    parser.add_argument('--seed', type=int, help="plant noise seed (default: the scenario's)")
+    parser.add_argument('--output', type=Path, default=Path('experiment_output'),
+                        metavar='DIR', help='output directory (default: experiment_output)')
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    parser.add_argument('--no-bag', action='store_true', help='do not record bags')
+    parser.add_argument('--executor', choices=EXECUTORS, default='events')
+    parser.add_argument('--timeout', type=float, metavar='SECONDS',
+                        help='wall-clock limit per run (default 60 + 10 x duration)')
+    return parser
+
+
+def _laws(args: argparse.Namespace) -> list[str | None]:
+    if args.compare:
+        laws = [law.strip() for law in args.compare.split(',') if law.strip()]
+        bad = [law for law in laws if law not in LAWS]
+        if bad or not laws:
+            raise ExperimentError(f'--compare takes laws from {",".join(LAWS)}, got '
+                                  f'{args.compare!r}')
+        return list(dict.fromkeys(laws))
+    return [args.law]
+
+
+def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
+    """Run the CLI with arguments ``argv``; return the exit code."""
+    out = out or sys.stdout
+    args = build_parser().parse_args(argv)
+    try:
+        if args.timeout is not None and not args.timeout > 0:
+            raise ExperimentError(f'--timeout must be > 0 s, got {args.timeout}')
+        laws = _laws(args)
+        scenarios = [find_scenario(name) for name in args.scenarios]
+        model = load_model(args.model) if args.model else None
+        if args.fixed_model and model is None:
+            raise ExperimentError('--fixed-model needs --model')
+        overrides = {'adaptive': False} if args.fixed_model else {}
+        results = []
+        for scenario in scenarios:
+            for law in ([None] if scenario.open_loop else laws):
+                result = run_scenario(
+                    scenario, law, model=model, seed=args.seed,
+                    output_dir=args.output / scenario.name / (law or scenario.law or 'gpc')
+                    if not scenario.open_loop else args.output / scenario.name / OPEN_LOOP,
+                    storage=args.storage, record_bag=not args.no_bag, executor=args.executor,
+                    wall_timeout=args.timeout, controller_overrides=overrides)
+                m = result.metrics
+                print(f'{scenario.name} [{result.law}]: RMS {math.degrees(m.rms_error):.2f} deg, '
+                      f'max {math.degrees(m.max_error):.2f} deg'
+                      f'{", fallback used" if result.fallback_used else ""}'
+                      f'{", DIVERGED" if m.diverged else ""} '
+                      f'({m.duration:.0f} s simulated in {result.wall_seconds:.1f} s, '
+                      f'{result.speed:.0f}x real time)', file=out, flush=True)
+                results.append(result)
+        path = write_results(results, args.output)
+    except (ExperimentError, ScenarioError, ModelError, ConfigError, OSError) as err:
+        print(f'{PROG}: error: {err}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f'{PROG}: interrupted', file=sys.stderr)
+        return 130
+    if len(results) > 1:
+        print(comparison_table(results), file=out)
+    print(f'metrics: {path}', file=out)
+    return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console-script entry point."""
+    return experiment(sys.argv[1:] if args is None else args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

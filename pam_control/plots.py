@@ -1,0 +1,119 @@
+"""PNG figures of closed-loop runs in the style of the paper's Figures 10–15 (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
+import numpy as np  # noqa: E402
+
+__all__ = ['RunSeries', 'plot_run', 'plot_comparison']
+
+
+class RunSeries:
+    """The sampled signals of one run, in SI (rad, V, s).
+
+    Attributes
+    ----------
+    time, reference, angle, voltage : numpy.ndarray
+        ``t_k`` [s], ``r(t_k)`` [rad], ``y(t_k)`` [rad], voltage held over ``[t_k, t_k+1)`` [V].
+    parameters : numpy.ndarray
+        Estimated ARX coefficients per sample, shape ``(k, n)`` (``(0, 0)``: none).
+    parameter_names : list of str
+        Names of the columns of ``parameters`` (``a1, a2, b1, b2, ...``).
+    load : numpy.ndarray
+        External load torque per sample [N·m] (empty: not recorded).
+    """
+
+    def __init__(self, time: np.ndarray, reference: np.ndarray, angle: np.ndarray,
+                 voltage: np.ndarray, parameters: np.ndarray | None = None,
+                 parameter_names: Sequence[str] = (), load: np.ndarray | None = None) -> None:
+        self.time = np.asarray(time, dtype=float)
+        self.reference = np.asarray(reference, dtype=float)
+        self.angle = np.asarray(angle, dtype=float)
+        self.voltage = np.asarray(voltage, dtype=float)
+        self.parameters = (np.zeros((0, 0)) if parameters is None
+                           else np.asarray(parameters, dtype=float))
+        self.parameter_names = list(parameter_names)
+        self.load = np.zeros(0) if load is None else np.asarray(load, dtype=float)
+
+
+def _events(axis, events: Sequence[tuple[float, str]]) -> None:
+    for time, _ in events:
+        axis.axvline(time, color='tab:red', linewidth=0.8, linestyle=':', alpha=0.8)
+
+
+def plot_run(series: RunSeries, path: Path | str, title: str,
+             events: Sequence[tuple[float, str]] = ()) -> Path:
+    """Write the panels of one run (angle, error, valve voltage, A and B estimates) as PNG.
+
+    Angles are shown in degrees, the paper's unit; dotted red lines mark disturbance events.
+    """
+    path = Path(path)
+    panels = 5 if series.parameters.size else 3
+    figure, axes = plt.subplots(panels, 1, figsize=(8, 2.0 * panels), sharex=True)
+    t = series.time
+    axes[0].plot(t, np.degrees(series.reference), 'k--', linewidth=1.0, label='reference')
+    axes[0].plot(t, np.degrees(series.angle), 'tab:blue', linewidth=1.0, label='joint angle')
+    axes[0].set_ylabel('angle [deg]')
+    axes[0].legend(loc='best', fontsize=8)
+    axes[1].plot(t, np.degrees(series.angle - series.reference), 'tab:orange', linewidth=0.8)
+    axes[1].set_ylabel('error [deg]')
+    axes[2].plot(t, series.voltage, 'tab:green', linewidth=0.8)
+    axes[2].set_ylabel('valve [V]')
+    axes[2].set_ylim(-0.3, 10.3)
+    if panels == 5:
+        n = min(len(t), series.parameters.shape[0])
+        for column, name in enumerate(series.parameter_names):
+            axis = axes[3] if name.startswith('a') else axes[4]
+            axis.plot(t[:n], series.parameters[:n, column], linewidth=0.9, label=name)
+        axes[3].set_ylabel('A estimate')
+        axes[4].set_ylabel('B estimate [rad/V]')
+        for axis in axes[3:]:
+            axis.legend(loc='best', fontsize=7, ncol=4)
+    for axis in axes:
+        axis.grid(True, alpha=0.3)
+        _events(axis, events)
+    axes[-1].set_xlabel('time [s]')
+    axes[0].set_title(title, fontsize=10)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path
+
+
+def plot_comparison(runs: Mapping[str, RunSeries], path: Path | str, title: str,
+                    events: Sequence[tuple[float, str]] = ()) -> Path:
+    """Overlay the angle and valve voltage of several laws on one scenario (PNG)."""
+    path = Path(path)
+    figure, axes = plt.subplots(3, 1, figsize=(8, 6.6), sharex=True)
+    reference_drawn = False
+    for label, series in runs.items():
+        if not reference_drawn:
+            axes[0].plot(series.time, np.degrees(series.reference), 'k--', linewidth=1.0,
+                         label='reference')
+            reference_drawn = True
+        axes[0].plot(series.time, np.degrees(series.angle), linewidth=1.0, label=label)
+        axes[1].plot(series.time, np.degrees(series.angle - series.reference), linewidth=0.8,
+                     label=label)
+        axes[2].plot(series.time, series.voltage, linewidth=0.7, label=label)
+    axes[0].set_ylabel('angle [deg]')
+    axes[1].set_ylabel('error [deg]')
+    axes[2].set_ylabel('valve [V]')
+    axes[2].set_ylim(-0.3, 10.3)
+    axes[0].legend(loc='best', fontsize=8)
+    for axis in axes:
+        axis.grid(True, alpha=0.3)
+        _events(axis, events)
+    axes[-1].set_xlabel('time [s]')
+    axes[0].set_title(title, fontsize=10)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path

@@ -1,0 +1,112 @@
+"""The whole loop in one process (issue 4's integration test) and the pam_experiment CLI."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from pam_control.experiment import experiment, run_scenario
+from pam_control.scenario import load_scenario
+
+pytestmark = pytest.mark.ros
+
+
+def _scenario(tmp_path, name='short_step', duration=3.0, **extra):
+    body = {'name': name, 'description': 'step to 10 deg at 0.5 s', 'duration': duration,
+            'seed': 3, 'law': 'pid',
+            'trajectory': {'mode': 'step', 'step_time': 0.5, 'step_height': math.radians(10)}}
+    body.update(extra)
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(yaml.safe_dump({'scenario': body}))
+    return path
+
+
+def test_full_loop_tracks_and_same_seed_same_trajectory(tmp_path):
+    scenario = load_scenario(_scenario(tmp_path))
+    first = run_scenario(scenario, 'pid', output_dir=tmp_path / 'first')
+    second = run_scenario(scenario, 'pid', record_bag=False)
+    other_seed = run_scenario(scenario, 'pid', seed=4, record_bag=False)
+    assert first.metrics.samples == second.metrics.samples == 300
+    np.testing.assert_allclose(first.series.time, np.arange(300) * 0.01, atol=1e-12)
+    # bit-identical angle and voltage series for the same seed; the noise differs with another
+    assert np.array_equal(first.series.angle, second.series.angle)
+    assert np.array_equal(first.series.voltage, second.series.voltage)
+    assert not np.array_equal(first.series.angle, other_seed.series.angle)
+    # it tracks: moved to the step, bounded error, no divergence, valve not railed
+    metrics = first.metrics
+    assert not metrics.diverged and metrics.nonfinite_samples == 0
+    assert math.degrees(metrics.max_error) <= 10.5
+    assert math.degrees(metrics.final_error) < 1.0
+    assert metrics.saturation_fraction < 0.2
+    assert first.series.parameters.shape[0] >= 300 and 'b1' in first.series.parameter_names
+    # the bag holds the run
+    from rosbags.highlevel import AnyReader
+    with AnyReader([first.bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/joint_states'] >= 300 and counts['/valve_applied'] >= 300
+    assert counts['/reference'] >= 290 and counts['/arx_params'] >= 300
+
+
+def test_open_loop_prbs_run(tmp_path):
+    path = _scenario(tmp_path, name='short_prbs', duration=2.0, law='',
+                     trajectory={'mode': 'prbs', 'prbs_seed': 2})
+    result = run_scenario(load_scenario(path), record_bag=False)
+    assert result.law == 'open_loop' and not result.metrics.diverged
+    assert set(np.round(result.series.voltage, 6)) == {4.8, 5.2}
+    assert result.series.parameters.size == 0
+
+
+def test_cli_compare_writes_metrics_and_plots(tmp_path):
+    path = _scenario(tmp_path, duration=1.5)
+    out = io.StringIO()
+    code = experiment([str(path), '--compare', 'pid,gpc', '--no-bag', '--output',
+                       str(tmp_path / 'out')], out=out)
+    assert code == 0, out.getvalue()
+    document = json.loads((tmp_path / 'out' / 'metrics.json').read_text())
+    laws = document['scenarios']['short_step']['laws']
+    assert set(laws) == {'pid', 'gpc'}
+    for summary in laws.values():
+        assert {'rms_error_deg', 'max_error_deg', 'steps', 'disturbances', 'fallback_used',
+                'diverged', 'effort_rms_v'} <= set(summary)
+        assert summary['steps'][0]['to_deg'] == pytest.approx(10.0)
+    for name in ('pid/run.png', 'gpc/run.png', 'compare.png'):
+        assert (tmp_path / 'out' / 'short_step' / name).stat().st_size > 10_000
+    assert '| short_step | gpc |' in out.getvalue()
+
+
+@pytest.mark.parametrize('arguments, message', [
+    (['no_such_scenario'], 'no scenario'),
+    (['ladder', '--compare', 'pid,lqr'], '--compare'),
+    (['ladder', '--model', '/nonexistent/model.yaml'], 'model'),
+    (['ladder', '--fixed-model'], '--fixed-model needs --model'),
+    (['ladder', '--law', 'lqr'], 'invalid choice'),
+    (['ladder', '--timeout', '0'], '--timeout'),
+])
+def test_cli_errors_one_line_exit_2(tmp_path, capsys, arguments, message):
+    with pytest.raises(SystemExit) if 'invalid choice' in message else _nothing():
+        code = experiment(arguments + ['--output', str(tmp_path / 'out')])
+        assert code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('pam_experiment: error:')
+    assert message in lines[0]
+    assert not (tmp_path / 'out' / 'metrics.json').exists()
+
+
+def test_node_refusing_a_parameter_is_one_line(tmp_path, capsys):
+    path = _scenario(tmp_path, duration=1.0, estimator={'forgetting_factor': 7.0})
+    assert experiment([str(path), '--no-bag', '--output', str(tmp_path / 'out')]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'mrls_estimator refused its parameters' in err[0]
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
