@@ -5,13 +5,17 @@ domain of its own with discovery on localhost (``process_harness``).
 
 from __future__ import annotations
 
+import math
 import signal
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from process_harness import Observer, ProcessHarness, read_bag, require_scripts, stamp_seconds
+from process_harness import (ManagedProcess, Observer, ProcessHarness, read_bag,
+                             require_scripts, stamp_seconds)
 
 pytestmark = pytest.mark.ros
 
@@ -105,3 +109,156 @@ def test_recorder_signal_keeps_every_message(sig: int, storage: str, tmp_path: P
     print(f'{signal.Signals(sig).name}/{storage}: bag {len(bag_sequence)} valve_applied, '
           f'{len(bag_stamps)} joint_states; observer before signal {len(before_applied)}; '
           f'in flight and not recorded: {len(in_flight)}')
+
+
+# -- the loop as four processes ----------------------------------------------------------------
+
+LOOP_SCRIPTS = ('joint_sim', 'mrls_estimator', 'mvc_controller', 'trajectory_generator')
+STEP_HEIGHT = math.radians(10.0)  # rad
+SETTLED_BOUND = math.radians(0.5)  # rad: |y - r| this long after a step (one process: < 0.1°)
+SETTLE_TIME = 1.0  # s after each step before the bound applies (one process: 2 % in 0.56 s)
+COMMAND_TIMEOUT = 0.2  # s, joint_sim's watchdog
+DELIVERY_MARGIN = 0.15  # s: one period of the watchdog check plus delivery on a loaded machine
+
+
+def write_plant_model(path: Path) -> None:
+    """Identify the plant as the demo does (20 s PRBS ±0.2 V, 50 ms bits, integrator ARX(3,3),
+    least squares) and save the model file the estimator and the controller load."""
+    from pam_identify.identification import identify
+    from pam_identify.model_file import save_model
+    from pam_sim.plant import PamJointParams, PamJointPlant
+
+    plant = PamJointPlant(PamJointParams(), seed=3)
+    rng = np.random.default_rng(1)
+    samples = 2000
+    u = np.where(rng.integers(0, 2, samples // 5 + 1).repeat(5)[:samples] > 0, 0.2, -0.2)
+    y = [plant.reset().position]
+    for k in range(samples - 1):      # y(k + 1) after u(k) held over [t_k, t_k+1)
+        y.append(plant.step(5.0 + u[k]).position)
+    result = identify('ls', u, np.array(y), na=3, nb=3, integrator=True, refine=False)
+    save_model(path, result.model, comment='PRBS least-squares fit for the fault tests')
+
+
+@dataclass
+class Loop:
+    """The four loop processes, the observer and the model file of one test."""
+
+    harness: ProcessHarness
+    observer: Observer
+    model_file: Path
+    processes: dict[str, ManagedProcess]
+
+    def start(self, script: str, **params: object) -> ManagedProcess:
+        files = [self.model_file] if script in ('mrls_estimator', 'mvc_controller') else []
+        process = self.harness.start(script, params={'use_sim_time': True, **params},
+                                     params_files=files)
+        self.processes[script] = process
+        return process
+
+    def sim_time(self) -> float:
+        """Stamp of the newest joint_states [s of simulated time]."""
+        states = self.observer.received('joint_states')
+        return stamp_seconds(states[-1].message) if states else -1.0
+
+    def wait_sim_time(self, t: float, timeout: float = 30.0) -> None:
+        assert self.observer.wait_for(lambda: self.sim_time() >= t, timeout, poll=0.01), \
+            f'simulated time stuck at {self.sim_time()} s\n' + self.harness.outputs()
+
+    def samples(self, start: float, end: float) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps, positions) of joint_states with start <= stamp < end."""
+        pairs = [(stamp_seconds(r.message), r.message.position[0])
+                 for r in self.observer.received('joint_states')]
+        pairs = [(t, y) for t, y in pairs if start <= t < end]
+        return np.array([t for t, _ in pairs]), np.array([y for _, y in pairs])
+
+
+def ladder(t: np.ndarray, step_times: list[float]) -> np.ndarray:
+    return STEP_HEIGHT * np.sum(np.asarray(t)[:, None] >= np.asarray(step_times)[None, :],
+                                axis=1)
+
+
+def settled_error(loop: Loop, step_times: list[float], step: int, end: float) -> float:
+    """max |y - r| [rad] from SETTLE_TIME after step ``step`` until ``end``."""
+    t, y = loop.samples(step_times[step] + SETTLE_TIME, end)
+    assert len(t) > 0.8 * (end - step_times[step] - SETTLE_TIME) / SAMPLE_TIME, \
+        f'joint_states missing: {len(t)} samples'
+    return float(np.max(np.abs(y - ladder(t, step_times))))
+
+
+def start_loop(tmp_path: Path, harness: ProcessHarness, observer: Observer) -> tuple[Loop, float]:
+    """Start simulator, estimator and controller, wait until the controller commands, and
+    return the loop and the simulated time then."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    model_file = tmp_path / 'model.yaml'
+    write_plant_model(model_file)
+    for topic, kind in (('joint_states', JointState), ('reference', JointState),
+                        ('valve_applied', Float64), ('valve_command', Float64),
+                        ('arx_params', Float64MultiArray)):
+        observer.subscribe(topic, kind)
+    loop = Loop(harness, observer, model_file, {})
+    loop.start('joint_sim', mode='realtime', command_timeout=COMMAND_TIMEOUT)
+    loop.start('mrls_estimator')
+    loop.start('mvc_controller')
+    assert observer.wait_for(lambda: observer.count('valve_command') > 20
+                             and observer.count('arx_params') > 20, timeout=40.0), \
+        harness.outputs()
+    return loop, loop.sim_time()
+
+
+def start_ladder(loop: Loop, step_times: list[float]) -> None:
+    loop.start('trajectory_generator', mode='ladder', ladder_step_times=step_times,
+               ladder_step_height=STEP_HEIGHT, preview_decimation=10)
+    assert loop.observer.wait_for(lambda: loop.observer.count('reference') > 0, 30.0), \
+        loop.harness.outputs()
+    first = stamp_seconds(loop.observer.received('reference')[0].message)
+    assert first < step_times[0] - 0.3, f'reference started late ({first} s): lengthen the lead'
+
+
+def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> None:
+    """Ladder over four processes (realtime, 100 Hz): settled error bounded after every step.
+    The controller is SIGKILLed: joint_sim applies 5 V within command_timeout; the controller is
+    started again (from the model file and the estimator's current parameters) and the loop
+    tracks the next step."""
+    require_scripts(*LOOP_SCRIPTS)
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        loop, now = start_loop(tmp_path, harness, observer)
+        t0 = math.ceil(now) + 3.0
+        # 0 -> 10 -> 20 -> 30 deg, the controller killed at t0 + 5, another step at t0 + 10.
+        steps = [t0, t0 + 1.5, t0 + 3.0, t0 + 10.0]
+        start_ladder(loop, steps)
+        loop.wait_sim_time(steps[2] + 2.0)
+        errors = [settled_error(loop, steps, i, end) for i, end in
+                  ((0, steps[1]), (1, steps[2]), (2, steps[2] + 2.0))]
+
+        killed_at = time.monotonic()
+        loop.processes['mvc_controller'].stop(signal.SIGKILL)
+        assert observer.wait_for(
+            lambda: any(r.message.data == 5.0
+                        for r in observer.received('valve_applied', since=killed_at)),
+            COMMAND_TIMEOUT + 2.0), harness.outputs()
+        centred = next(r.time for r in observer.received('valve_applied', since=killed_at)
+                       if r.message.data == 5.0)
+        time.sleep(0.5)
+        restarted_at = time.monotonic()
+        held = [r.message.data for r in observer.received('valve_applied', since=centred)
+                if r.time < restarted_at]
+        assert set(held) == {5.0}, f'valve left 5 V while no controller ran: {set(held)}'
+        assert 'valve to 5.0 V' in loop.processes['joint_sim'].output()
+
+        loop.start('mvc_controller')
+        assert observer.wait_for(
+            lambda: observer.count('valve_command', since=restarted_at) > 20, 30.0), \
+            harness.outputs()
+        assert loop.sim_time() < steps[3] - 0.5, 'controller restart too slow for the timeline'
+        loop.wait_sim_time(steps[3] + 2.0)
+        after_restart = settled_error(loop, steps, 3, steps[3] + 2.0)
+        for name, process in loop.processes.items():
+            assert process.alive(), f'{name} died\n' + harness.outputs()
+    print(f'settled |e| after the steps: {[round(math.degrees(e), 3) for e in errors]} deg; '
+          f'5 V applied {centred - killed_at:.3f} s after SIGKILL; after restart '
+          f'{math.degrees(after_restart):.3f} deg')
+    assert max(errors) <= SETTLED_BOUND, errors
+    assert centred - killed_at <= COMMAND_TIMEOUT + DELIVERY_MARGIN
+    assert after_restart <= SETTLED_BOUND
