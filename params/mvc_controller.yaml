@@ -25,7 +25,7 @@
       move_weight: 100.0      # lambda, weight of du^2 against the error in degrees [deg^2/V^2]
       observer: [-0.8]        # t1.. of T = 1 + t1 q^-1 + ... (roots inside the unit circle)
       reference_alpha: 0.9    # pole of the first-order reference model, 0..0.999 (0: none)
-      step_threshold: 0.01    # reference increments above this per sample are steps [rad]
+      step_threshold: 0.02    # reference increments above this per sample are steps [rad]
       u_min: 0.0              # lowest output [V]
       u_max: 10.0             # highest output [V]
       hold_voltage: 5.0       # output while no model is available [V] (the closed centre)

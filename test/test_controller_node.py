@@ -342,3 +342,13 @@ def test_params_file_loads_and_names_only_declared_parameters() -> None:
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_docs_and_params_file_match_the_declared_defaults(ros_context: Any) -> None:
+    from test_estimator_node import check_docs_and_params_file
+
+    controller = make_controller(ros_context, {})
+    try:
+        check_docs_and_params_file(controller, 'mvc_controller')
+    finally:
+        controller.destroy_node()

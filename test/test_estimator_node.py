@@ -324,3 +324,65 @@ def test_params_file_loads_and_names_only_declared_parameters(tmp_path: Any) -> 
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def documented_defaults(node_name: str) -> dict[str, str]:
+    """Parameter → default as written in msg_conventions.md's section for ``node_name``."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / 'msg_conventions.md').read_text()
+    section = text.split(f'### {node_name}\n', 1)[1]
+    section = re.split(r'\n##', section, maxsplit=1)[0]
+    rows = re.findall(r'^\| `([^`]+)` \| [^|]+ \| ([^|]+) \|', section, flags=re.M)
+    return {name: default.strip() for name, default in rows}
+
+
+def same_value(documented: str, value: Any) -> bool:
+    """A documented default (``0.99``, ``true``, ```gpc```, ``[-0.8]``) equals ``value``."""
+    documented = documented.strip('`')
+    if isinstance(value, bool):
+        return documented == ('true' if value else 'false')
+    if isinstance(value, (int, float)):
+        return float(documented) == pytest.approx(value, rel=1e-5)
+    if isinstance(value, str):
+        return documented == value
+    items = [v for v in documented.strip('[]').split(',') if v.strip()]
+    return len(items) == len(value) and all(same_value(v, w) for v, w in zip(items, value))
+
+
+def check_docs_and_params_file(node: Any, node_name: str) -> None:
+    """msg_conventions.md and params/<node>.yaml give every parameter its declared default."""
+    from pathlib import Path
+
+    import yaml
+
+    documented = documented_defaults(node_name)
+    declared = {name for name in node._parameters
+                if name not in ('use_sim_time', 'start_type_description_service')
+                and not name.startswith('model.')}
+    assert declared <= set(documented), declared - set(documented)
+    for name in declared:
+        assert same_value(documented[name], node.get_parameter(name).value), name
+    path = Path(__file__).resolve().parents[1] / 'params' / f'{node_name}.yaml'
+    (section,) = yaml.safe_load(path.read_text()).values()
+    stack = [('', section['ros__parameters'])]
+    in_file = {}
+    while stack:
+        prefix, tree = stack.pop()
+        for key, value in tree.items():
+            if isinstance(value, dict):
+                stack.append((f'{prefix}{key}.', value))
+            else:
+                in_file[prefix + key] = value
+    assert set(in_file) == declared
+    for name, value in in_file.items():
+        assert node.get_parameter(name).value == pytest.approx(value), name
+
+
+def test_docs_and_params_file_match_the_declared_defaults(ros_context: Any) -> None:
+    estimator = make_estimator(ros_context, {})
+    try:
+        check_docs_and_params_file(estimator, 'mrls_estimator')
+    finally:
+        estimator.destroy_node()
