@@ -352,3 +352,40 @@ def test_docs_and_params_file_match_the_declared_defaults(ros_context: Any) -> N
         check_docs_and_params_file(controller, 'mvc_controller')
     finally:
         controller.destroy_node()
+
+
+def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) -> None:
+    """mrls_estimator + mvc_controller (gpc, adaptive) + the ARX plant, all over topics: started
+    from a model with 20 % too little gain and a slower lag, the loop reaches the set-point,
+    after holding 5 V only until the first arx_params. (Dead zone 1e-5 rad: this plant's one-step
+    errors from the start model stay below the default 1.5 encoder quanta.)"""
+    from std_msgs.msg import Float64
+
+    from pam_sim.arx_plant import ArxPlant, ArxPlantParams
+    from test_estimator_node import make_estimator
+
+    start_model = {**MODEL_FILE, 'model.a': [-0.85], 'model.b': [0.004]}
+    estimator = make_estimator(ros_context, {**start_model, 'initial_covariance': 10.0,
+                                             'dead_zone': 1e-5})
+    controller = make_controller(ros_context, {'law': 'gpc', **start_model})
+    side = ControllerSide(ros_context)
+    applied = side.node.create_publisher(Float64, 'valve_applied', 10)
+    with Spinner(ros_context, estimator, controller, side.node):
+        assert wait_for(lambda: side.matched() and applied.get_subscription_count() > 0
+                        and side.node.count_publishers('arx_params') > 1, 20.0)
+        side.set_point(SET_POINT)
+        plant = ArxPlant(ArxPlantParams.from_model(PLANT, noise_std=1e-5), seed=2)
+        measurement = plant.reset()
+        angles = []
+        for _ in range(400):
+            angles.append(measurement.true_position)
+            voltage = side.exchange(measurement.position, measurement.time)
+            applied.publish(Float64(data=voltage))
+            measurement = plant.step(voltage)
+        updates = estimator.estimator.diagnostics.updates
+    holding = [d['holding'] for d in side.diagnostics]
+    assert holding[0] == 1.0 and holding.index(0.0) <= 3, holding[:10]
+    assert not any(holding[holding.index(0.0):])
+    assert updates > 10
+    assert all(0.0 <= u <= 10.0 for u in side.commands)
+    assert np.all(np.abs(np.array(angles[-100:]) - SET_POINT) <= 0.02 * SET_POINT), angles[-100:]
