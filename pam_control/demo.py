@@ -1,0 +1,325 @@
+"""``pam_demo``: the whole story on the simulated joint, from a PRBS bag to a Markdown report.
+
+Usage::
+
+    pam_demo --output DIR [--quick] [--scenarios a,b,...] [--laws gpc,pid,mvc] [--no-bag]
+
+1. A PRBS run (open loop, 5 ± 0.2 V, 50 ms bits) recorded to a rosbag2, and a second one with
+   another seed for validation.
+2. Offline identification with LS, the simple GA and the MGA (``pam_identify``, in process): the
+   paper's ARX(2,2) (report and model file), and the integrator-constrained 3rd-order model
+   that the self-tuning GPC needs (DESIGN.md), least squares with its covariance.
+3. The integrator model loaded into ``mrls_estimator`` and ``mvc_controller``.
+4. The paper's scenarios with each law through the whole loop (``pam_experiment``'s runner),
+   plus the payload change on a fixed model to show what adaptation buys.
+5. ``DIR/report.md``: tables (identification, closed loop, issue 4's targets) and the figures.
+
+Angles in reports are in degrees (the paper's unit). Errors print one line and exit with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Sequence, TextIO
+
+from pam_control.experiment import (ExperimentError, RunResult, comparison_table,
+                                    run_scenario, write_results)
+from pam_control.scenario import LAWS, ScenarioError, find_scenario
+from pam_identify.arx import ArxModel, ModelError
+from pam_identify.model_file import load_model
+
+__all__ = ['PAPER_SCENARIOS', 'QUICK_SCENARIOS', 'demo', 'main']
+
+PROG = 'pam_demo'
+PAPER_SCENARIOS = ('ladder', 'sine', 'sine_disturbance_11s', 'sine_disturbances_5s_11s',
+                   'sine_high_load_disturbance_11s', 'ladder_lambda_097', 'ladder_lambda_099',
+                   'hold_load_step', 'payload_change')
+QUICK_SCENARIOS = ('hold_load_step', 'sine')
+QUICK_DURATION = 6.0    # s, sine in --quick mode
+FIXED = 'gpc_fixed'     # label of the GPC run on the fixed identified model
+
+
+class DemoError(RuntimeError):
+    """A step of the demo failed (the message says which)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2
+        print(f'{PROG}: error: {message}', file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface of ``pam_demo``."""
+    parser = _Parser(prog=PROG, description='Record a PRBS experiment, identify the joint '
+                     '(LS, GA, MGA), run the paper\'s scenarios with each control law and '
+                     'write a Markdown report.')
+    parser.add_argument('--output', type=Path, required=True, metavar='DIR')
+    parser.add_argument('--quick', action='store_true',
+                        help='a short version (two scenarios, two laws, short PRBS runs)')
+    parser.add_argument('--scenarios', help='comma-separated scenario names '
+                        f'(default: {",".join(PAPER_SCENARIOS)})')
+    parser.add_argument('--laws', help='comma-separated laws (default: gpc,pid,mvc)')
+    parser.add_argument('--no-bag', action='store_true',
+                        help='do not record the closed-loop runs (the PRBS bags always are)')
+    return parser
+
+
+def _say(stream: TextIO, text: str) -> None:
+    print(f'[{PROG}] {text}', file=stream, flush=True)
+
+
+def _identify(arguments: list[str]) -> None:
+    from pam_identify.cli import main as pam_identify
+
+    code = pam_identify(arguments)
+    if code != 0:
+        raise DemoError(f'pam_identify {" ".join(arguments)} failed with exit code {code}')
+
+
+def _model_line(model: ArxModel) -> str:
+    form = 'A Δy = q^-d B u + c' if model.integrator else 'A y = q^-d B u + c'
+    a = ', '.join(f'{v:.5g}' for v in model.a)
+    b = ', '.join(f'{v:.4g}' for v in model.b)
+    return f'{form}: a = [{a}], b = [{b}] rad/V, d = {model.delay}, c = {model.offset:.3g}'
+
+
+def demo(output: Path, *, quick: bool = False, scenarios: Sequence[str] | None = None,
+         laws: Sequence[str] | None = None, record_bags: bool = True,
+         stream: TextIO | None = None) -> Path:
+    """Run the whole story into ``output``; return the path of ``report.md``."""
+    stream = stream or sys.stdout
+    started = time.perf_counter()
+    output.mkdir(parents=True, exist_ok=True)
+    names = list(scenarios or (QUICK_SCENARIOS if quick else PAPER_SCENARIOS))
+    laws = list(laws or (('gpc', 'pid') if quick else ('gpc', 'pid', 'mvc')))
+    planned = [find_scenario(name) for name in names]
+
+    # 1. excitation ------------------------------------------------------------------------
+    prbs = find_scenario('prbs_identification')
+    if quick:
+        prbs = replace(prbs, duration=10.0)
+    validation = replace(prbs, seed=prbs.seed + 1,
+                         trajectory=replace(prbs.trajectory,
+                                            prbs_seed=prbs.trajectory.prbs_seed + 1))
+    _say(stream, f'1/5 PRBS runs: {prbs.description} ({prbs.duration:g} s), and one more with '
+                 'another seed for validation')
+    runs = {}
+    for label, scenario in (('identification', prbs), ('validation', validation)):
+        result = run_scenario(scenario, output_dir=output / 'prbs' / label)
+        runs[label] = result
+        _say(stream, f'    {label}: {result.metrics.samples} samples, angle '
+                     f'{math.degrees(result.series.angle.min()):.1f}..'
+                     f'{math.degrees(result.series.angle.max()):.1f} deg, bag {result.bag}')
+
+    # 2. identification --------------------------------------------------------------------
+    bag, validation_bag = runs['identification'].bag, runs['validation'].bag
+    _say(stream, '2/5 identification (pam_identify): LS, simple GA and MGA on the paper\'s '
+                 'ARX(2,2); least squares on the integrator-constrained 3rd-order model')
+    ga_options = ['--generations', '20'] if quick else []
+    _identify([str(bag), '--method', 'all', '--validate', str(validation_bag), '--quiet',
+               '--out', str(output / 'model_arx22.yaml'),
+               '--report-dir', str(output / 'identification')] + ga_options)
+    _identify([str(bag), '--method', 'ls', '--integrator', '--na', '3', '--nb', '3',
+               '--validate', str(validation_bag), '--quiet',
+               '--out', str(output / 'model_gpc.yaml'),
+               '--report-dir', str(output / 'identification_integrator')])
+
+    # 3. models ----------------------------------------------------------------------------
+    model = load_model(output / 'model_gpc.yaml')
+    paper_model = load_model(output / 'model_arx22.yaml')
+    _say(stream, f'3/5 model for estimator and controller: {_model_line(model)}')
+    _say(stream, f'    the paper\'s ARX(2,2) beside it: {_model_line(paper_model)}')
+
+    # 4. closed loop -----------------------------------------------------------------------
+    total = len(planned) * len(laws) + (1 if 'payload_change' in names else 0)
+    _say(stream, f'4/5 closed loop: {len(planned)} scenario(s) x {", ".join(laws)} '
+                 f'= {total} run(s)')
+    results: list[RunResult] = []
+    experiments = output / 'experiments'
+    count = 0
+    for scenario in planned:
+        if quick and scenario.duration > QUICK_DURATION and scenario.name == 'sine':
+            scenario = replace(scenario, duration=QUICK_DURATION)
+        jobs: list[tuple[str, str, dict[str, Any]]] = [(law, law, {}) for law in laws]
+        if scenario.name == 'payload_change':
+            jobs.append((FIXED, 'gpc', {'adaptive': False}))
+        for label, law, overrides in jobs:
+            count += 1
+            result = run_scenario(scenario, law, model=model,
+                                  output_dir=experiments / scenario.name / label,
+                                  record_bag=record_bags, controller_overrides=overrides)
+            result.law = label
+            results.append(result)
+            m = result.metrics
+            _say(stream, f'    [{count}/{total}] {scenario.name} {label}: RMS '
+                         f'{math.degrees(m.rms_error):.2f} deg, max '
+                         f'{math.degrees(m.max_error):.2f} deg'
+                         f'{", fallback used" if result.fallback_used else ""}'
+                         f'{", DIVERGED" if m.diverged else ""} ({result.wall_seconds:.1f} s, '
+                         f'{result.speed:.0f}x real time)')
+    metrics_path = write_results(results, experiments)
+
+    # 5. report ----------------------------------------------------------------------------
+    report = output / 'report.md'
+    report.write_text(_report(output, runs, model, paper_model, results, metrics_path,
+                              time.perf_counter() - started))
+    _say(stream, f'5/5 report: {report} ({time.perf_counter() - started:.0f} s in all)')
+    return report
+
+
+def _relative(path: Path, root: Path) -> str:
+    return path.relative_to(root).as_posix()
+
+
+def _identification_table(root: Path) -> list[str]:
+    path = root / 'identification' / 'identification.json'
+    document = json.loads(path.read_text())
+    lines = ['| method | a | b [rad/V] | delay | criterion | MSE [rad²] | fitness 1/MSE | '
+             'evaluations | generations | time [s] |',
+             '|---|---|---|---|---|---|---|---|---|---|']
+    for method, entry in document.get('methods', {}).items():
+        a = ', '.join(f'{v:.5g}' for v in entry.get('a', []))
+        b = ', '.join(f'{v:.4g}' for v in entry.get('b', []))
+        lines.append(f'| {method} | {a} | {b} | {entry.get("delay")} | '
+                     f'{entry.get("criterion")} | {entry.get("mse", float("nan")):.4g} | '
+                     f'{entry.get("fitness", float("nan")):.4g} | {entry.get("evaluations")} | '
+                     f'{entry.get("generations")} | {entry.get("seconds", 0.0):.2f} |')
+    return lines
+
+
+def _figures(root: Path, folder: Path) -> list[str]:
+    return [f'![{p.stem}]({_relative(p, root)})' for p in sorted(folder.glob('*.png'))]
+
+
+def _targets(results: Sequence[RunResult]) -> list[str]:
+    """Issue 4's targets for the default law (gpc) beside what this run measured."""
+    by = {(r.scenario.name, r.law): r for r in results}
+    rows = ['| target (issue 4, default law gpc) | measured | met |', '|---|---|---|']
+
+    def row(text: str, measured: str, met: bool) -> None:
+        rows.append(f'| {text} | {measured} | {"yes" if met else "no"} |')
+
+    ladder = by.get(('ladder', 'gpc'))
+    if ladder is not None and ladder.metrics.steps:
+        steps = ladder.metrics.steps
+        overshoot = max(s.overshoot_percent for s in steps)
+        settling = [s.settling_time for s in steps]
+        sse = max(math.degrees(s.steady_state_error) for s in steps)
+        worst = None if None in settling else max(settling)
+        row('ladder overshoot ≤ 2 %', f'{overshoot:.1f} %', overshoot <= 2.0)
+        row('ladder 2 % settling ≤ 0.8 s after each step',
+            'not settled' if worst is None else f'{worst:.2f} s',
+            worst is not None and worst <= 0.8)
+        row('ladder steady-state error ≤ 0.05°', f'{sse:.3f}°', sse <= 0.05)
+    sine = by.get(('sine', 'gpc'))
+    if sine is not None:
+        rms = math.degrees(sine.metrics.rms_error)
+        row('sine 20° at 0.5 Hz RMS error ≤ 1°', f'{rms:.2f}°', rms <= 1.0)
+    hold = by.get(('hold_load_step', 'gpc'))
+    if hold is not None and hold.metrics.disturbances:
+        recovery = hold.metrics.disturbances[0].recovery_time
+        row('1.2 N·m load step: back within 0.5° in ≤ 0.6 s',
+            'not recovered' if recovery is None else f'{recovery:.2f} s',
+            recovery is not None and recovery <= 0.6)
+    adaptive, fixed = by.get(('payload_change', 'gpc')), by.get(('payload_change', FIXED))
+    if adaptive is not None and fixed is not None:
+        row('inertia ×2 at 10 s: adaptive stays stable where the fixed model does not',
+            f'adaptive {"diverged" if adaptive.metrics.diverged else "stable"} '
+            f'(RMS {math.degrees(adaptive.metrics.rms_error):.2f}°), fixed '
+            f'{"diverged" if fixed.metrics.diverged else "stable"} '
+            f'(RMS {math.degrees(fixed.metrics.rms_error):.2f}°)',
+            not adaptive.metrics.diverged and fixed.metrics.diverged)
+    pid = {r.scenario.name: r for r in results if r.law == 'pid'}
+    gpc = {r.scenario.name: r for r in results if r.law == 'gpc'}
+    common = sorted(set(pid) & set(gpc))
+    if common:
+        better = [n for n in common if gpc[n].metrics.rms_error < pid[n].metrics.rms_error]
+        row('better than PID (RMS error) on every scenario',
+            f'{len(better)} of {len(common)}', len(better) == len(common))
+    return rows
+
+
+def _report(root: Path, runs: dict[str, RunResult], model: ArxModel, paper_model: ArxModel,
+            results: Sequence[RunResult], metrics_path: Path, seconds: float) -> str:
+    prbs = runs['identification']
+    lines = [
+        '# pam_manipulator demo report', '',
+        f'Generated by `pam_demo` on {datetime.datetime.now().isoformat(timespec="seconds")} '
+        f'in {seconds:.0f} s, on the simulated PAM joint (`joint_sim`, lockstep). Angles in '
+        'degrees (the paper\'s unit); files and topics are SI.', '',
+        '## 1. Excitation', '',
+        f'{prbs.scenario.description}: {prbs.metrics.samples} samples, Ts = 10 ms, recorded to '
+        f'`{_relative(prbs.bag, root)}` (validation run: '
+        f'`{_relative(runs["validation"].bag, root)}`).', '',
+        '## 2. Identification (paper §2–3, Table 1)', '',
+        'The paper\'s ARX(2,2) by least squares, the simple GA and the MGA '
+        '(`pam_identify --method all`):', '']
+    lines += _identification_table(root)
+    lines += ['', f'Model file written: `model_arx22.yaml` ({_model_line(paper_model)}).', '',
+              'For control, DESIGN.md found that the integrator-constrained 3rd-order model '
+              'matches the plant\'s frequency response where ARX(2,2) does not: least squares '
+              f'with its covariance, `model_gpc.yaml` ({_model_line(model)}); it seeds the '
+              'estimator and the controller in every closed-loop run below.', '']
+    lines += _figures(root, root / 'identification')
+    lines += ['', '## 3. Closed loop (paper §7, Figures 10–15)', '',
+              'Every run: `joint_sim` (lockstep), `mrls_estimator`, `mvc_controller`, '
+              '`trajectory_generator` and `bag_recorder` as nodes of one process on one '
+              f'executor. All figures: `{_relative(metrics_path, root)}`.', '',
+              comparison_table(results), '',
+              'Overshoot and settling: the worst step; s.s. error: the worst step (or the last '
+              '0.5 s); recovery: the worst disturbance onset, back within 0.5° (or the error '
+              'level before it). `mvc` is the paper\'s law: where B has a zero on or outside '
+              'the unit circle it refuses to cancel it and falls back to GPC ("fallback").', '',
+              '## 4. Targets', '']
+    lines += _targets(results)
+    lines += ['', '## 5. Figures', '']
+    for name in dict.fromkeys(r.scenario.name for r in results):
+        folder = metrics_path.parent / name
+        lines += [f'### {name}', '']
+        if (folder / 'compare.png').exists():
+            lines.append(f'![{name} compared]({_relative(folder / "compare.png", root)})')
+        for result in results:
+            if result.scenario.name == name:
+                png = folder / result.law / 'run.png'
+                lines.append(f'![{name} {result.law}]({_relative(png, root)})')
+        lines.append('')
+    return '\n'.join(lines) + '\n'
+
+
+def _split(text: str | None, allowed: Sequence[str] | None, what: str) -> list[str] | None:
+    if text is None:
+        return None
+    items = [item.strip() for item in text.split(',') if item.strip()]
+    bad = [item for item in items if allowed is not None and item not in allowed]
+    if not items or bad:
+        raise DemoError(f'--{what} takes {",".join(allowed or [])}, got {text!r}')
+    return items
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console-script entry point; returns the exit code."""
+    options = build_parser().parse_args(sys.argv[1:] if args is None else args)
+    try:
+        report = demo(options.output, quick=options.quick,
+                      scenarios=_split(options.scenarios, None, 'scenarios'),
+                      laws=_split(options.laws, LAWS, 'laws'), record_bags=not options.no_bag)
+    except (DemoError, ExperimentError, ScenarioError, ModelError, OSError) as err:
+        print(f'{PROG}: error: {err}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'{PROG}: interrupted', file=sys.stderr)
+        return 130
+    print(f'report: {report}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
