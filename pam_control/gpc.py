@@ -36,11 +36,11 @@ class GpcConfig:
         '', 't1.. of the observer polynomial T = 1 + t1 q^-1 + ... (roots inside the unit '
         'circle)', -10.0, 10.0))
     reference_alpha: float = field(default=0.9, metadata=spec(
-        '', 'pole of the first-order reference model applied to steps of the reference '
-        '(0: none)', 0.0, 0.999))
-    step_threshold: float = field(default=0.01, metadata=spec(
-        'rad', 'a reference increment per sample larger than this is a step (smoothed by the '
-        'reference model); smaller ones are followed as previewed', 0.0, 10.0))
+        '', 'α, pole of the first-order reference model from the measured output to the '
+        'reference (0: none)', 0.0, 0.999))
+    step_threshold: float = field(default=0.02, metadata=spec(
+        'rad', 'a reference increment per sample larger than this is a step: not anticipated '
+        'from the preview; smaller ones are followed ahead of time', 0.0, 10.0))
     u_min: float = field(default=VALVE_MIN, metadata=spec('V', 'lowest output', 0.0, 10.0))
     u_max: float = field(default=VALVE_MAX, metadata=spec('V', 'highest output', 0.0, 10.0))
     hold_voltage: float = field(default=VALVE_CENTRE, metadata=spec(
@@ -76,11 +76,13 @@ class GpcLaw:
     :class:`~pam_control.carima.CarimaPredictor`, ``G`` the Toeplitz matrix of the step
     response) and applies the first move, ``Δu(t) = k (w - f)`` with ``k`` the first row of
     ``(GᵀG + λI)^{-1} Gᵀ``. ``k`` and ``k·free_map`` are computed only when the model changes.
-    The reference trajectory ``w`` starts at ``y(t)`` and follows the previewed reference
-    ``r(t + j)``: increments of ``r`` up to ``step_threshold`` per sample are followed as they
-    come (preview), larger ones (steps) through the first-order model
-    ``w(j) = α w(j-1) + (1 - α) r(j)`` (Clarke et al.'s reference model). The output is
-    clipped to ``[u_min, u_max]`` and the *applied* ``Δu`` enters the prediction, which is the
+    The reference trajectory is ``w(t + j) = r_eff(t + j) + α^j (y(t) - r(t))``: a first-order
+    reference model (Clarke et al.'s ``w(j) = α w(j-1) + (1 - α) r``) started at the measured
+    output. ``r_eff`` is the previewed reference with its future *steps* (increments larger than
+    ``step_threshold`` per sample) left out, so a smooth trajectory is followed ahead of time
+    (preview) while a step is not anticipated and, once it has come, is approached at the rate
+    ``α``. The output is clipped to ``[u_min, u_max]`` and the *applied* ``Δu`` enters the
+    prediction, which is the
     anti-windup. ``λ`` is given in deg²/V² and used as ``λ (π/180)²`` on the model in rad.
     """
 
@@ -92,11 +94,8 @@ class GpcLaw:
         self._t = [float(v) for v in self.config.observer]
         self._lambda = self.config.move_weight * _RAD_PER_DEG ** 2
         n2 = self.config.horizon
-        alpha = self.config.reference_alpha
-        j = np.arange(1, n2 + 1)
-        #: w(j) = α^j y + Σ_{i<=j} α^(j-i) x(i): the reference model as one matrix product.
-        self._alpha_powers = alpha ** j
-        self._alpha_matrix = np.tril(alpha ** (j[:, None] - j[None, :]).clip(min=0))
+        #: w(j) = r_eff(j) + α^j (y(t) - r(t)): the reference model as one dot product.
+        self._alpha_powers = self.config.reference_alpha ** np.arange(1, n2 + 1)
         self._key: tuple | None = None
         self._n_y = 1
         self._n_u = 1
@@ -154,8 +153,8 @@ class GpcLaw:
         full_gain[n1 - 1:] = gain
         self._gain_free = full_gain @ predictor.free_map
         self._gain_alpha = float(full_gain @ self._alpha_powers)
-        self._gain_w = full_gain @ self._alpha_matrix
-        self._gain_direct = full_gain
+        self._gain_sum = float(full_gain.sum())
+        self._gain_tail = np.cumsum(full_gain[::-1])[::-1]
         self._n_y = predictor.n_y
         self._n_u = predictor.n_u
         self._key = key
@@ -204,13 +203,10 @@ class GpcLaw:
         if len(ref) < n2 + 1:
             ref = np.concatenate((ref, np.full(n2 + 1 - len(ref), ref[-1])))
         ref = ref[:n2 + 1]
-        if c.reference_alpha > 0.0:
-            increments = np.diff(ref)
-            smooth = np.where(np.abs(increments) <= c.step_threshold, increments, 0.0)
-            drive = (1.0 - c.reference_alpha) * ref[1:] + c.reference_alpha * smooth
-            target = self._gain_alpha * y + float(self._gain_w @ drive)
-        else:
-            target = float(self._gain_direct @ ref[1:])
+        increments = np.diff(ref)
+        smooth = np.where(np.abs(increments) <= c.step_threshold, increments, 0.0)
+        target = (self._gain_sum * float(ref[0]) + float(self._gain_tail @ smooth)
+                  + self._gain_alpha * (y - float(ref[0])))
         du = target - float(self._gain_free @ state)
         raw = self._u_last + du
         u = saturate(raw, c.u_min, c.u_max)
