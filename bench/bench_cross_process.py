@@ -1,0 +1,435 @@
+"""Cross-process loop latency and the highest loop rate of the four node processes, beside a ping.
+
+Run: ``.venv/bin/python bench/bench_cross_process.py [--quick] [--seconds 60]
+[--rates 100,250,500,750,1000] [--law gpc] [--transport udp|default]``.
+
+Each rate is one run of the four console scripts from ``.venv/bin`` as separate processes:
+``joint_sim`` (``mode: realtime``, PAM plant, ``pam.sample_time`` = Ts, RK4 sub-steps of about
+1 ms), ``mrls_estimator``, ``mvc_controller`` (``law: gpc`` by default, adaptive) and
+``trajectory_generator`` (``mode: step`` of height 0: the reference holds 0 rad). Every node
+gets the Ts it needs: the model file (``model.sample_time``, read by estimator and controller)
+comes from a least-squares ARX(2,2) fit of a 10 s PRBS run of ``PamJointPlant`` at that Ts,
+``pid.sample_time`` and the generator's ``sample_time`` are set to Ts too.
+
+An observer node in this process records ``joint_states`` (header stamp and arrival),
+``valve_command`` and ``controller_diagnostics`` (arrival). Matching: the reference is 0, so the
+controller's diagnostics ``error = r(t_k) - y(t_k)`` is exactly ``-position`` of the sample it
+answered (noise makes every position distinct); the ``valve_command`` published in the same
+callback is the one whose arrival is nearest that diagnostics message (within Ts/2). The loop
+latency of sample k is ``arrival(valve_command_k) - stamp(joint_states_k)``: the stamp is taken
+by ``joint_sim`` right before it publishes, on the system clock this process reads too, so the
+figure spans sim → controller → DDS back to a reader (about what joint_sim itself sees).
+
+A missed period: a sample whose command is missing or arrived after the next sample's stamp (the
+voltage then came late for that period), or a sample period more than 1.5 Ts (a late tick). The
+baseline in every run is the raw one-way DDS latency of a bare ``std_msgs/Float64`` ping at
+100 Hz from a separate process to the same observer (``data`` = send time).
+
+All processes run on loopback in a domain of their own (test/process_harness.py); at the end of
+each run they get SIGINT, then SIGKILL, and the Fast DDS shared-memory segments they left are
+removed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO_ROOT / 'test'))
+
+from process_harness import (ManagedProcess, ProcessHarness,  # noqa: E402
+                             allocate_domain_id)
+
+PING_TOPIC = 'bench_ping'
+WARM_UP = 1.0          # s after the first valve_command before the window opens
+SIM_PAD = 8.0          # s of simulated time beyond the window (discovery, warm-up)
+PING_RATE = 100.0      # Hz
+
+
+def fit_model(sample_time: float, seconds: float = 10.0, seed: int = 0):
+    """Least-squares ARX(2,2) of a ±0.2 V PRBS run (50 ms bits) of the PAM plant at Ts."""
+    from pam_identify.least_squares import fit_least_squares
+    from pam_identify.objective import ModelStructure
+    from pam_sim.plant import PamJointParams, PamJointPlant
+
+    params = replace(PamJointParams(), sample_time=sample_time,
+                     integration_steps=integration_steps(sample_time))
+    per_bit = max(1, int(round(0.05 / sample_time)))
+    bits = np.random.default_rng(seed).choice([-0.2, 0.2], int(math.ceil(seconds / 0.05)))
+    u = np.repeat(bits, per_bit)
+    plant = PamJointPlant(params, seed=seed)
+    # y[k] is the angle at t_k, u[k] the deviation held over [t_k, t_k+1): eq. 8's lag.
+    y = np.array([plant.reset().position] + [plant.step(5.0 + v).position for v in u[:-1]])
+    structure = ModelStructure(na=2, nb=2, sample_time=sample_time)
+    return fit_least_squares(u, y, structure, delay=0).model
+
+
+def integration_steps(sample_time: float) -> int:
+    """RK4 sub-steps of about 1 ms (10 at Ts = 10 ms, the plant's default)."""
+    return max(1, int(round(sample_time / 1e-3)))
+
+
+@dataclass
+class Records:
+    """What the observer saw in one run (times in ns, system clock)."""
+
+    states: list[tuple[int, float, int]] = field(default_factory=list)   # stamp, y, arrival
+    commands: list[tuple[int, float]] = field(default_factory=list)     # arrival, V
+    diagnostics: list[tuple[int, float, float]] = field(default_factory=list)  # arr, err, age
+    pings: list[tuple[int, float]] = field(default_factory=list)        # arrival, sent [s]
+
+
+class BenchObserver:
+    """Subscriptions of the bench's observer node; records go into the current :class:`Records`."""
+
+    def __init__(self, domain_id: int) -> None:
+        from process_harness import Observer
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64, Float64MultiArray
+
+        self.observer = Observer(domain_id, name='bench_observer')
+        self.records = Records()
+        self._labels: dict[str, int] | None = None
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        node = self.observer.node
+        node.create_subscription(JointState, 'joint_states', self._on_state, qos)
+        node.create_subscription(Float64, 'valve_command', self._on_command, qos)
+        node.create_subscription(Float64MultiArray, 'controller_diagnostics',
+                                 self._on_diagnostics, qos)
+        node.create_subscription(Float64, PING_TOPIC, self._on_ping, qos)
+
+    def _on_state(self, message) -> None:
+        now = time.time_ns()
+        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        self.records.states.append((stamp, message.position[0], now))
+
+    def _on_command(self, message) -> None:
+        self.records.commands.append((time.time_ns(), message.data))
+
+    def _on_diagnostics(self, message) -> None:
+        now = time.time_ns()
+        if self._labels is None:
+            names = message.layout.dim[0].label.split(',')
+            self._labels = {name: i for i, name in enumerate(names)}
+        data = message.data
+        self.records.diagnostics.append(
+            (now, data[self._labels['error']], data[self._labels['model_age']]))
+
+    def _on_ping(self, message) -> None:
+        self.records.pings.append((time.time_ns(), message.data))
+
+    def count_publishers(self, topic: str) -> int:
+        return self.observer.node.count_publishers(topic)
+
+    def count_subscribers(self, topic: str) -> int:
+        return self.observer.node.count_subscribers(topic)
+
+    def reset(self) -> Records:
+        """Start a fresh record set; return the old one."""
+        old, self.records = self.records, Records()
+        return old
+
+    def close(self) -> None:
+        self.observer.close()
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """utime + stime of a process [s] (None once it has gone)."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def percentile_ms(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) * 1e-6 if values.size else math.nan
+
+
+@dataclass
+class RunResult:
+    """Figures of one rate."""
+
+    rate: float
+    window: float = 0.0                 # s actually measured
+    samples: int = 0
+    achieved_rate: float = math.nan     # Hz over the window
+    latency: np.ndarray = field(default_factory=lambda: np.zeros(0))   # ns, stamp based
+    reader_latency: np.ndarray = field(default_factory=lambda: np.zeros(0))  # ns, arrivals
+    unanswered: int = 0                 # samples with no matched command
+    late_answers: int = 0               # commands after the next sample's stamp
+    late_ticks: int = 0                 # periods > 1.5 Ts
+    max_period_ms: float = math.nan
+    model_age_p99: float = math.nan     # periods
+    ping: np.ndarray = field(default_factory=lambda: np.zeros(0))      # ns one-way
+    sim_counters: str = ''
+    cpu: dict[str, float] = field(default_factory=dict)   # % of one core
+    error: str = ''
+
+    @property
+    def missed(self) -> int:
+        return self.unanswered + self.late_answers + self.late_ticks
+
+
+def analyse(records: Records, rate: float, window_start: int, window_end: int,
+            result: RunResult) -> None:
+    """Match commands to samples (see the module docstring) and fill ``result``."""
+    period = 1e9 / rate
+    states = [s for s in records.states if window_start <= s[0] <= window_end]
+    if len(states) < 3:
+        result.error = f'only {len(states)} joint_states in the window'
+        return
+    stamps = np.array([s[0] for s in states], dtype=np.int64)
+    arrivals = np.array([s[2] for s in states], dtype=np.int64)
+    index_of: dict[float, int] = {}
+    for k, (_, y, _) in enumerate(states):
+        index_of[y] = -1 if y in index_of else k        # -1: ambiguous (repeated value)
+    command_times = np.array([c[0] for c in records.commands], dtype=np.int64)
+    answer = np.full(len(states), -1, dtype=np.int64)
+    for arrival, error, _ in records.diagnostics:
+        k = index_of.get(-error, -2) if error != 0.0 else -2
+        if k < 0 or command_times.size == 0:
+            continue
+        j = int(np.searchsorted(command_times, arrival))
+        near = [i for i in (j - 1, j) if 0 <= i < command_times.size]
+        best = min(near, key=lambda i: abs(command_times[i] - arrival))
+        if abs(command_times[best] - arrival) < period / 2:
+            answer[k] = command_times[best]
+    ages = np.array([d[2] for d in records.diagnostics
+                     if window_start <= d[0] <= window_end and d[2] >= 0.0])
+    periods = np.diff(stamps)
+    answered = answer[:-1] >= 0
+    result.samples = len(states)
+    result.window = (stamps[-1] - stamps[0]) * 1e-9
+    result.achieved_rate = (len(states) - 1) / result.window
+    result.latency = (answer - stamps)[answer >= 0]
+    result.reader_latency = (answer - arrivals)[answer >= 0]
+    result.unanswered = int(np.sum(~answered))
+    result.late_answers = int(np.sum(answer[:-1][answered] > stamps[1:][answered]))
+    result.late_ticks = int(np.sum(periods > 1.5 * period))
+    result.max_period_ms = float(periods.max()) * 1e-6
+    result.model_age_p99 = float(np.percentile(ages, 99)) * rate if ages.size else math.nan
+    pings = np.array([arrival - sent * 1e9 for arrival, sent in records.pings
+                      if window_start <= arrival <= window_end])
+    result.ping = pings
+
+
+def write_params(folder: Path, rate: float, law: str) -> dict[str, list[Path] | dict]:
+    """Model file and per-node parameter overrides for a loop at ``rate`` Hz."""
+    from pam_identify.model_file import save_model
+
+    ts = 1.0 / rate
+    model = fit_model(ts)
+    model_path = folder / 'model.yaml'
+    save_model(model_path, model, comment=f'bench_cross_process: LS ARX(2,2) at Ts = {ts} s')
+    params = REPO_ROOT / 'params'
+    return {
+        'model': model,
+        'estimator': ([params / 'mrls_estimator.yaml', model_path], {}),
+        'controller': ([params / 'mvc_controller.yaml', model_path],
+                       {'law': law, 'pid.sample_time': ts}),
+        'trajectory': ([params / 'trajectory_generator.yaml'],
+                       {'sample_time': ts, 'mode': 'step', 'offset': 0.0, 'step_height': 0.0}),
+    }
+
+
+def wait_until(predicate, timeout: float, processes: list[ManagedProcess]) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        dead = [p for p in processes if not p.alive()]
+        if dead:
+            return False
+        time.sleep(0.05)
+    return predicate()
+
+
+def run_rate(rate: float, seconds: float, law: str, domain_id: int, observer: BenchObserver,
+             folder: Path, transport_env: dict[str, str]) -> RunResult:
+    """One run of the four processes at ``rate`` Hz, measured over ``seconds``."""
+    result = RunResult(rate)
+    folder.mkdir(parents=True, exist_ok=True)
+    setup = write_params(folder, rate, law)
+    ts = 1.0 / rate
+    with ProcessHarness(folder, domain_id=domain_id) as harness:
+        started: dict[str, ManagedProcess] = {}
+        for name, script in (('estimator', 'mrls_estimator'), ('controller', 'mvc_controller'),
+                             ('trajectory', 'trajectory_generator')):
+            files, overrides = setup[name]
+            started[name] = harness.start(script, params_files=files, params=overrides,
+                                          extra_env=transport_env)
+        processes = list(started.values())
+        ready = wait_until(lambda: observer.count_publishers('valve_command') >= 1
+                           and observer.count_publishers('controller_diagnostics') >= 1
+                           and observer.count_publishers('arx_params') >= 1
+                           and observer.count_publishers('reference_preview') >= 1
+                           and observer.count_subscribers('joint_states') >= 3, 60.0, processes)
+        if not ready:
+            result.error = 'nodes did not come up:\n' + harness.outputs()
+            return result
+        observer.reset()
+        started['ping'] = harness.start('python', str(Path(__file__).resolve()),
+                                        '--ping-publisher', str(seconds + SIM_PAD),
+                                        extra_env=transport_env)
+        started['joint_sim'] = harness.start('joint_sim', params={
+            'mode': 'realtime', 'plant': 'pam', 'pam.sample_time': ts,
+            'pam.integration_steps': integration_steps(ts),
+            'duration': seconds + SIM_PAD}, extra_env=transport_env)
+        processes = list(started.values())
+        if not wait_until(lambda: observer.records.commands, 30.0, processes):
+            result.error = 'no valve_command after 30 s:\n' + harness.outputs()
+            return result
+        window_start = observer.records.commands[0][0] + int(WARM_UP * 1e9)
+        window_end = window_start + int(seconds * 1e9)
+        time.sleep(max(0.0, window_start * 1e-9 - time.time()))
+        pids = {name: p.pid for name, p in started.items()}
+        pids['observer'] = os.getpid()
+        cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        time.sleep(max(0.0, window_end * 1e-9 - time.time()))
+        cpu_after = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        for name in pids:
+            if cpu_before[name] is not None and cpu_after[name] is not None:
+                result.cpu[name] = 100.0 * (cpu_after[name] - cpu_before[name]) / seconds
+        sim = started['joint_sim']
+        sim.wait_for_output(r'finished after', timeout=SIM_PAD * 3 + 30.0)
+        for line in sim.output().splitlines():
+            if 'finished after' in line or 'stopped:' in line:
+                result.sim_counters = line.split(': ', 2)[-1].strip()
+        time.sleep(0.2)
+        records = observer.reset()
+    analyse(records, rate, window_start, window_end, result)
+    return result
+
+
+def ms(value: float) -> str:
+    return f'{value:7.3f}' if math.isfinite(value) else '    n/a'
+
+
+def print_table(results: list[RunResult]) -> None:
+    print('\nrate   window samples achieved | loop latency ms        | ping ms         | '
+          'missed: none/late/tick max period | model age  CPU % of a core')
+    print('Hz     s      in win  Hz       | p50     p99     max    | p50     p99     | '
+          '                      ms         | p99 [Ts]   sim est ctl traj obs')
+    for r in results:
+        if r.error:
+            print(f'{r.rate:<6.0f} FAILED: {r.error.splitlines()[0]}')
+            continue
+        cpu = ' '.join(f'{r.cpu.get(n, math.nan):3.0f}'
+                       for n in ('joint_sim', 'estimator', 'controller', 'trajectory',
+                                 'observer'))
+        print(f'{r.rate:<6.0f} {r.window:6.1f} {r.samples:7d} {r.achieved_rate:8.1f} | '
+              f'{ms(percentile_ms(r.latency, 50))} {ms(percentile_ms(r.latency, 99))} '
+              f'{ms(r.latency.max() * 1e-6 if r.latency.size else math.nan)} | '
+              f'{ms(percentile_ms(r.ping, 50))} {ms(percentile_ms(r.ping, 99))} | '
+              f'{r.unanswered:6d}/{r.late_answers:4d}/{r.late_ticks:4d} {ms(r.max_period_ms)} | '
+              f'{r.model_age_p99:8.1f}   {cpu}')
+
+
+def ping_publisher(seconds: float) -> int:
+    """Subprocess mode: publish Float64(data = send time [s]) at 100 Hz for ``seconds``."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from std_msgs.msg import Float64
+
+    from pam_sim.ros_common import RELIABLE_QOS, prepare_ros_environment
+
+    prepare_ros_environment()
+    rclpy.init()
+    node = rclpy.create_node('bench_ping')
+    publisher = node.create_publisher(Float64, PING_TOPIC, RELIABLE_QOS)
+    end = time.monotonic() + seconds
+
+    def tick() -> None:
+        if publisher.get_subscription_count() > 0:
+            publisher.publish(Float64(data=time.time()))
+        if time.monotonic() > end:
+            raise SystemExit(0)
+
+    node.create_timer(1.0 / PING_RATE, tick)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the sweep and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=60.0,
+                        help='measured window per rate [s] (default 60: the goal\'s definition)')
+    parser.add_argument('--quick', action='store_true', help='5 s per rate')
+    parser.add_argument('--rates', default='100,250,500,750,1000',
+                        help='comma-separated loop rates [Hz]; the first should be 100')
+    parser.add_argument('--law', default='gpc', choices=('gpc', 'mvc', 'pid'))
+    parser.add_argument('--transport', default='udp', choices=('udp', 'default'),
+                        help='udp: UDPv4 only, as the test harness (immune to other sessions\' '
+                             'shm clean-up); default: Fast DDS default (shared memory + UDP)')
+    parser.add_argument('--ping-publisher', type=float, metavar='SECONDS',
+                        help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.ping_publisher is not None:
+        return ping_publisher(args.ping_publisher)
+    seconds = 5.0 if args.quick else args.seconds
+    rates = [float(r) for r in args.rates.split(',')]
+    transport = 'UDPv4' if args.transport == 'udp' else 'DEFAULT'
+    domain_id = allocate_domain_id()
+    folder = Path(tempfile.mkdtemp(prefix='pam_bench_xproc_'))
+    os.environ.update({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+                       'ROS_DOMAIN_ID': str(domain_id), 'ROS_LOG_DIR': str(folder / 'ros_log'),
+                       'FASTDDS_BUILTIN_TRANSPORTS': transport})
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+    print(f'bench_cross_process: rates {rates} Hz, {seconds:g} s each, law {args.law}, '
+          f'transport {transport}, domain {domain_id}, logs in {folder}, '
+          f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
+    observer = BenchObserver(domain_id)
+    results: list[RunResult] = []
+    try:
+        for rate in rates:
+            print(f'-- {rate:g} Hz ...', flush=True)
+            result = run_rate(rate, seconds, args.law, domain_id, observer,
+                              folder / f'rate_{rate:g}', {'FASTDDS_BUILTIN_TRANSPORTS': transport})
+            results.append(result)
+            if result.error:
+                print(result.error)
+            else:
+                print(f'   {result.samples} samples, missed {result.missed} '
+                      f'(unanswered {result.unanswered}, late {result.late_answers}, '
+                      f'late ticks {result.late_ticks}); joint_sim: {result.sim_counters}')
+    finally:
+        observer.close()
+    print_table(results)
+    print('\nloop latency: arrival of valve_command at this observer minus the joint_states '
+          'header stamp (joint_sim\'s system clock, taken right before publishing), matched by '
+          'the tag error = -position in controller_diagnostics; ping: one-way Float64 from '
+          'another process at 100 Hz in the same run. missed = unanswered samples / answers '
+          'after the next sample / periods > 1.5 Ts.')
+    held = [r.rate for r in results if not r.error and r.missed == 0]
+    base = next((r for r in results if not r.error and r.rate == 100.0), None)
+    if base is not None:
+        print(f'100 Hz loop latency p50 {percentile_ms(base.latency, 50):.3f} ms, p99 '
+              f'{percentile_ms(base.latency, 99):.3f} ms (goal p99 <= 2 ms) beside ping p50 '
+              f'{percentile_ms(base.ping, 50):.3f} ms, p99 {percentile_ms(base.ping, 99):.3f} ms')
+    verdict = f'{max(held):g} Hz' if held else 'none of the rates'
+    print(f'highest rate with no missed period over {seconds:g} s: {verdict} '
+          '(goal >= 500 Hz over 60 s)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
