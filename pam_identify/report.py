@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 from pam_identify.arx import ArxModel
 from pam_identify.bag_io import IdentificationData
 from pam_identify.empirical import EmpiricalResponse, estimate_frequency_response
+from pam_identify.objective import MAX_DELAY, ModelStructure, Objective
 
 __all__ = ['fit_percent', 'simulate_model', 'summarize', 'markdown_table', 'write_report',
            'REPORT_FILES']
@@ -43,23 +44,40 @@ REPORT_FILES = ('identification.json', 'identification.md', 'data.png', 'converg
 def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
     """Normalized fit ``100 (1 - ||y - ŷ|| / ||y - mean(y)||)`` [%] as MATLAB's ``compare``.
 
-    100 % is a perfect fit, 0 % no better than the mean, negative worse than it.
+    100 % is a perfect fit, 0 % no better than the mean, negative worse than it. Samples where
+    ``ŷ`` is NaN (the model's initial state, see :func:`simulate_model`) are left out.
     """
     y = np.asarray(y, dtype=float)
     y_hat = np.asarray(y_hat, dtype=float)
-    spread = float(np.linalg.norm(y - np.mean(y)))
+    keep = ~np.isnan(y_hat)
+    y, y_hat = y[keep], y_hat[keep]
+    spread = float(np.linalg.norm(y - np.mean(y))) if y.size else 0.0
     if spread == 0.0:
         return float('nan')
-    return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / spread)
+    with np.errstate(over='ignore', invalid='ignore'):
+        return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / spread)
 
 
 def simulate_model(model: ArxModel, data: IdentificationData) -> np.ndarray:
-    """Free-run output [rad] of ``model`` driven by ``data.u``, started from the measured first
-    outputs (the ``simulation`` criterion's initial conditions)."""
-    order = model.full_a_polynomial().size - 1
-    if order == 0:
-        return model.simulate(data.u)
-    return model.simulate(data.u, y_initial=data.y[:order])
+    """Free-run (simulation) output [rad] of ``model`` driven by ``data.u``.
+
+    The initial state is fitted by least squares, as the ``simulation`` criterion of
+    :class:`~pam_identify.objective.Objective` does (MATLAB's ``compare`` also estimates it
+    by default), and ``ŷ`` is NaN before the objective's window (``k < max(order, nb + 7)``),
+    so the error over the finite samples is the reported ``mse``. An unstable model is
+    started from the measured first outputs instead (and diverges visibly).
+    """
+    structure = ModelStructure(na=model.na, nb=model.nb, integrator=model.integrator,
+                               offset=True, sample_time=model.sample_time)
+    objective = Objective(data.u, data.y, structure, 'simulation',
+                          max_delay=max(MAX_DELAY, model.delay))
+    with np.errstate(over='ignore', invalid='ignore'):
+        y_hat = objective.outputs(model.parameter_vector(with_offset=True), model.delay)
+        if not np.all(np.isfinite(y_hat)):
+            y_hat = model.simulate(data.u, y_initial=data.y[:structure.order])
+    y_hat = np.array(y_hat, dtype=float)
+    y_hat[:objective.start] = np.nan
+    return y_hat
 
 
 def _number(value: float) -> float | None:
@@ -164,7 +182,7 @@ def markdown_table(document: Mapping[str, Any]) -> str:
         f"{document['sample_time'] * 1e3:.4g} ms, input = valve voltage − "
         f"{document['input_offset']:g} V, criterion: {', '.join(criteria)} "
         '(fitness = 1/MSE, eqs. 3 and 6); fit % = 100 (1 − ‖y − ŷ‖/‖y − ȳ‖) of the '
-        'free-run simulation.', '',
+        'free-run simulation (initial state fitted; over the same window as the MSE).', '',
         '## SI units (output in rad; what the model file holds)', '',
         *table('rad', 1.0), '',
         "## Degrees (the paper's unit: b in deg/V, fitness in 1/deg²)", '',
@@ -344,7 +362,7 @@ def plot_residuals(path: Path, results: Mapping[str, Any], data: IdentificationD
                            gridspec_kw={'width_ratios': [4, 1]})
     for row, (method, result) in enumerate(results.items()):
         residual = (data.y - simulate_model(result.model, data)) * DEG_PER_RAD
-        rms = float(np.sqrt(np.mean(residual ** 2)))
+        rms = float(np.sqrt(np.nanmean(residual ** 2)))
         colour = COLOURS.get(method)
         axes[row, 0].plot(data.time, residual, color=colour, lw=0.7)
         axes[row, 0].set_ylabel('y − ŷ [deg]')
