@@ -27,15 +27,15 @@ class GpcConfig:
         'samples', 'N1, first predicted sample in the cost', 1, 100))
     horizon: int = field(default=20, metadata=spec(
         'samples', 'N2, last predicted sample in the cost', 1, 500))
-    control_horizon: int = field(default=1, metadata=spec(
+    control_horizon: int = field(default=2, metadata=spec(
         'samples', 'Nu, number of future moves Δu optimised', 1, 50))
-    move_weight: float = field(default=100.0, metadata=spec(
+    move_weight: float = field(default=200.0, metadata=spec(
         'deg^2/V^2', 'λ, weight of Δu² against the squared tracking error in degrees',
         0.0, 1e9))
     observer: tuple[float, ...] = field(default=(-0.8,), metadata=spec(
         '', 't1.. of the observer polynomial T = 1 + t1 q^-1 + ... (roots inside the unit '
         'circle)', -10.0, 10.0))
-    reference_alpha: float = field(default=0.9, metadata=spec(
+    reference_alpha: float = field(default=0.93, metadata=spec(
         '', 'α, pole of the first-order reference model from the measured output to the '
         'reference (0: none)', 0.0, 0.999))
     step_threshold: float = field(default=0.02, metadata=spec(

@@ -42,9 +42,11 @@ class MrlsConfig:
     initial_covariance: float = field(default=1e3, metadata=spec(
         '', 'C0 = initial_covariance·I when the initial model carries no covariance', 0.0, 1e12,
         exclusive_minimum=True))
-    covariance_scale: float = field(default=1.0, metadata=spec(
-        '', "factor on the initial model's own covariance (its inv(ΦᵀΦ))", 0.0, 1e12,
-        exclusive_minimum=True))
+    covariance_scale: float = field(default=1.0 / ENCODER_QUANTUM ** 2, metadata=spec(
+        '', "factor on the initial model's own covariance: least squares gives σ²(ΦᵀΦ)⁻¹, "
+        'the update of eqs. 13–15 wants (ΦᵀΦ)⁻¹; the default divides by one encoder quantum '
+        'squared [rad²], which is σ² of the joint\'s equation error (1 to set it as given)',
+        0.0, 1e12, exclusive_minimum=True))
     max_covariance_trace: float = field(default=1e6, metadata=spec(
         '', 'upper bound on trace(C); C is scaled down when it grows beyond it', 0.0, 1e15,
         exclusive_minimum=True))
@@ -148,6 +150,10 @@ class MrlsEstimator:
         b_sum = float(np.sum(initial_model.b))
         self._gain_sign = math.copysign(1.0, b_sum) if (
             self.config.project_gain_sign and b_sum != 0.0) else 0.0
+        #: B(1)·sign as a dot product with θ (the projection's gain-sign test).
+        self._gain_mask = np.zeros(n)
+        self._gain_mask[self._na:self._na + self._nb] = self._gain_sign
+        self._max_norm2 = self.config.max_abs_parameter ** 2
         self._check_poles = roots_inside(initial_model.a_polynomial(),
                                          self.config.max_pole_radius)
         self.reset()
@@ -311,7 +317,7 @@ class MrlsEstimator:
         if self._trace > self.config.max_covariance_trace:
             covariance = covariance * (self.config.max_covariance_trace / self._trace)
             self._trace = self.config.max_covariance_trace
-        if not (float(np.abs(new_theta).max()) < self.config.max_abs_parameter
+        if not (float(new_theta @ new_theta) < self._max_norm2
                 and math.isfinite(self._trace)
                 and math.isfinite(float(covariance.sum())) and self._phi_f > 0.0
                 and math.isfinite(self._phi_f) and math.isfinite(self._lambda)):
@@ -325,8 +331,8 @@ class MrlsEstimator:
         return True
 
     def _admissible(self, theta: np.ndarray) -> bool:
-        na, nb = self._na, self._nb
-        if self._gain_sign != 0.0 and not float(theta[na:na + nb].sum()) * self._gain_sign > 0:
+        na = self._na
+        if self._gain_sign != 0.0 and not float(self._gain_mask @ theta) > 0.0:
             return False
         if self._check_poles:
             return roots_inside([1.0, *theta[:na]], self.config.max_pole_radius)

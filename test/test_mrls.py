@@ -108,12 +108,16 @@ def test_integrator_model_with_offset_and_delay(forgetting: str, tolerance: floa
 
 def test_initial_covariance_taken_from_model() -> None:
     covariance = np.diag([1.0, 2.0, 3.0, 4.0])
-    estimator = MrlsEstimator(start_model(covariance=covariance), MrlsConfig())
+    estimator = MrlsEstimator(start_model(covariance=covariance),
+                              MrlsConfig(covariance_scale=1.0))
     np.testing.assert_allclose(estimator.covariance, covariance)
+    quantum = 2 * math.pi / 3600   # default: least squares' σ²(ΦᵀΦ)⁻¹ over one quantum²
+    scaled = MrlsEstimator(start_model(covariance=covariance), MrlsConfig())
+    np.testing.assert_allclose(scaled.covariance, covariance / quantum ** 2)
     plain = MrlsEstimator(start_model(), MrlsConfig(initial_covariance=50.0))
     np.testing.assert_allclose(plain.covariance, 50.0 * np.eye(4))
-    with_offset = MrlsEstimator(start_model(covariance=covariance),
-                                MrlsConfig(estimate_offset=True, initial_covariance=7.0))
+    with_offset = MrlsEstimator(start_model(covariance=covariance), MrlsConfig(
+        estimate_offset=True, initial_covariance=7.0, covariance_scale=1.0))
     assert with_offset.covariance[4, 4] == 7.0
     np.testing.assert_allclose(with_offset.covariance[:4, :4], covariance)
 

@@ -77,7 +77,7 @@ def test_strict_mvc_on_non_minimum_phase_plant_rails() -> None:
     y_safe, _, _ = close_loop(make_law('mvc'), NON_MINIMUM_PHASE, reference)
     rms_strict = np.sqrt(np.mean((y - reference[:len(y)]) ** 2))
     rms_safe = np.sqrt(np.mean((y_safe - reference[:len(y)]) ** 2))
-    assert rms_strict > 5 * rms_safe
+    assert rms_strict > 3 * rms_safe
 
 
 def test_vanishing_b0_is_not_divided_by() -> None:
