@@ -25,8 +25,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter, declare_model,
-                                        labelled_array, model_from_message)
+from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
+                                        LabelledPublisher, declare_model, model_from_message)
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
@@ -149,8 +149,9 @@ class MvcControllerNode(Node):
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS)
         self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
-        self._diagnostics_pub = self.create_publisher(
-            Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS)
+        self._diagnostics_pub = LabelledPublisher(self.create_publisher(
+            Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS))
+        self._command = Float64()
 
     # -- laws and parameters -------------------------------------------------------------------
     @staticmethod
@@ -248,11 +249,11 @@ class MvcControllerNode(Node):
                                       throttle_duration_sec=5.0)
 
     # -- one control step ----------------------------------------------------------------------
-    def _model(self) -> ArxModel | None:
+    def _model(self, now: float) -> ArxModel | None:
         if not self._adaptive:
             return self._file_model
         if self._estimate_time is not None and not self._stale and \
-                self._now() - self._estimate_time > self._model_timeout:
+                now - self._estimate_time > self._model_timeout:
             self._stale = True
             self.get_logger().warning(
                 f'no arx_params for more than {self._model_timeout} s: keeping the last model')
@@ -274,7 +275,8 @@ class MvcControllerNode(Node):
             self.get_logger().warning(f'dropped joint_states: {reason}',
                                       throttle_duration_sec=5.0)
             return
-        model = self._model()
+        now = self._now()
+        model = self._model(now)
         reference = self._reference_vector(sample.time)
         voltage, holding, computed = VALVE_CENTRE, True, False
         if reference is None:
@@ -296,18 +298,19 @@ class MvcControllerNode(Node):
             self.counters['law_errors'] += 1
             voltage = VALVE_CENTRE
         voltage = min(max(float(voltage), VALVE_MIN), VALVE_MAX)
-        self._command_pub.publish(Float64(data=voltage))
-        self._publish_diagnostics(sample.position, reference, voltage, holding, computed)
+        self._command.data = voltage
+        self._command_pub.publish(self._command)
+        self._publish_diagnostics(sample.position, reference, voltage, holding, computed, now)
 
     def _publish_diagnostics(self, y: float, reference: np.ndarray | None, voltage: float,
-                             holding: bool, computed: bool) -> None:
+                             holding: bool, computed: bool, now: float) -> None:
         error = float(reference[0] - y) if reference is not None else 0.0
         unsaturated, saturated, fallback = voltage, False, False
         if computed:
             law = self._law.diagnostics
             error, unsaturated = law.error, law.u_unsaturated
             saturated, fallback = law.saturated, law.fallback
-        age = (self._now() - self._estimate_time) if self._estimate_time is not None else -1.0
+        age = (now - self._estimate_time) if self._estimate_time is not None else -1.0
         counters = dict(self.counters)
         counters['dropped_messages'] += self._joint.dropped
         names = ['error', 'u_unsaturated', 'saturated', 'fallback', 'model_age', 'law',
@@ -316,7 +319,7 @@ class MvcControllerNode(Node):
                   float(LAW_CODES[self._law_name]), float(holding),
                   *(float(v) for v in counters.values())]
         values = [v if math.isfinite(v) else 0.0 for v in values]
-        self._diagnostics_pub.publish(labelled_array(names, values))
+        self._diagnostics_pub.publish(names, values)
 
 
 def main(args: list[str] | None = None) -> int:

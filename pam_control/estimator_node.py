@@ -12,7 +12,9 @@ message helpers here (labelled ``Float64MultiArray``, ``model.*`` parameters) ar
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import functools
 import math
 import sys
 from typing import Any, Sequence
@@ -24,7 +26,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
@@ -33,6 +35,7 @@ from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config
                                 prepare_ros_environment, refuse_invalid)
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
+           'LabelledPublisher',
            'read_labelled_array', 'model_to_message', 'model_from_message', 'JointSample',
            'JointStateFilter', 'main']
 
@@ -77,13 +80,38 @@ def declare_model(node: Node) -> ArxModel | None:
     return model_from_parameters(values)
 
 
+@functools.lru_cache(maxsize=64)
+def _layout(names: tuple[str, ...]) -> MultiArrayLayout:
+    return MultiArrayLayout(dim=[MultiArrayDimension(label=','.join(names), size=len(names),
+                                                     stride=len(names))])
+
+
 def labelled_array(names: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
     """A ``Float64MultiArray`` whose ``layout.dim[0].label`` is the comma-separated names."""
-    message = Float64MultiArray()
-    message.layout.dim = [MultiArrayDimension(label=','.join(names), size=len(values),
-                                              stride=len(values))]
-    message.data = [float(v) for v in values]
-    return message
+    if len(names) != len(values):
+        raise ModelError(f'{len(names)} labels for {len(values)} values')
+    return Float64MultiArray(layout=_layout(tuple(names)),
+                             data=array.array('d', (float(v) for v in values)))
+
+
+class LabelledPublisher:
+    """Publishes labelled arrays on one topic, reusing its message and layout (hot path)."""
+
+    def __init__(self, publisher: Any) -> None:
+        self._publisher = publisher
+        self._message = Float64MultiArray()
+        self._names: tuple[str, ...] = ()
+
+    def publish(self, names: Sequence[str], values: Sequence[float]) -> None:
+        """Publish ``values`` labelled ``names`` (same length)."""
+        names = tuple(names)
+        if names != self._names:
+            if len(names) != len(values):
+                raise ModelError(f'{len(names)} labels for {len(values)} values')
+            self._message.layout = _layout(names)
+            self._names = names
+        self._message.data = array.array('d', values)
+        self._publisher.publish(self._message)
 
 
 def read_labelled_array(message: Float64MultiArray) -> dict[str, float]:
@@ -197,6 +225,7 @@ class MrlsEstimatorNode(Node):
             model = DEFAULT_INITIAL_MODEL
         self._initial_model = model
         self._estimator = MrlsEstimator(model, self._config)
+        self._parameter_names = model.parameter_names(self._config.estimate_offset)
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
         self._last_voltage: float | None = None
         self._voltages_since_sample = 0
@@ -210,10 +239,10 @@ class MrlsEstimatorNode(Node):
                                  RELIABLE_QOS)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS)
-        self._params_pub = self.create_publisher(Float64MultiArray, Topics.ARX_PARAMS,
-                                                 RELIABLE_QOS)
-        self._diagnostics_pub = self.create_publisher(
-            Float64MultiArray, Topics.ESTIMATOR_DIAGNOSTICS, RELIABLE_QOS)
+        self._params_pub = LabelledPublisher(self.create_publisher(
+            Float64MultiArray, Topics.ARX_PARAMS, RELIABLE_QOS))
+        self._diagnostics_pub = LabelledPublisher(self.create_publisher(
+            Float64MultiArray, Topics.ESTIMATOR_DIAGNOSTICS, RELIABLE_QOS))
 
     @property
     def estimator(self) -> MrlsEstimator:
@@ -235,6 +264,7 @@ class MrlsEstimatorNode(Node):
         except (ValueError, TypeError) as err:
             return SetParametersResult(successful=False, reason=str(err))
         self._config, self._estimator = config, estimator
+        self._parameter_names = estimator.model.parameter_names(config.estimate_offset)
         self.get_logger().info(f'estimator settings changed: {changes}')
         return result
 
@@ -285,18 +315,19 @@ class MrlsEstimatorNode(Node):
         self._publish()
 
     def _publish(self) -> None:
-        self._params_pub.publish(model_to_message(self._estimator.model,
-                                                  self._config.estimate_offset))
+        # theta is [a.., b.., (c)] in the model's order: the names of model_to_message.
+        self._params_pub.publish(self._parameter_names, self._estimator.theta)
+        diagnostics = self._estimator.diagnostics
         names, values = [], []
-        for item in dataclasses.fields(self._estimator.diagnostics):
-            value = getattr(self._estimator.diagnostics, item.name)
+        for item in dataclasses.fields(diagnostics):
+            value = getattr(diagnostics, item.name)
             if isinstance(value, (bool, int, float)):
                 names.append(item.name.rstrip('_'))
-                values.append(float(value))
+                values.append(value)
         names += ['dropped_messages', 'unpaired_samples', 'reordered_samples']
-        values += [float(self._joint.dropped + self.dropped_inputs),
-                   float(self.unpaired_samples), float(self.reordered_samples)]
-        self._diagnostics_pub.publish(labelled_array(names, values))
+        values += [self._joint.dropped + self.dropped_inputs, self.unpaired_samples,
+                   self.reordered_samples]
+        self._diagnostics_pub.publish(names, values)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -17,12 +17,14 @@
     lambda0: 0.001                 # initial lambda of eq. 20 (adaptive) [rad^2], in (0, 1e6]
     phi0: 1.0                      # initial forgetting coefficient phi of eq. 17, in (0, 1]
     initial_covariance: 1000.0     # C0 = value * I when the model file has no covariance
-    covariance_scale: 1.0          # factor on the model file's covariance (its inv(Phi^T Phi))
+    # factor on the model file's covariance: least squares gives sigma^2 inv(Phi^T Phi), eqs.
+    # 13-15 want inv(Phi^T Phi); the default is 1/quantum^2 (quantum = 2 pi/3600 rad), 1 = as given
+    covariance_scale: 328280.63500117435
     max_covariance_trace: 1.0e+06  # trace(C) is scaled back to this bound when it grows beyond
     # no update while |prediction error| <= dead_zone [rad]; default 1.5 encoder quanta (2 pi/3600)
     dead_zone: 0.0026179938779914945
     estimate_offset: false         # also estimate the constant term c (published as label c)
     project_gain_sign: true        # keep the sign of B(1) of the initial model
-    max_prediction_error: 1.0      # a sample predicted worse than this is an outlier, skipped [rad]
-    max_abs_parameter: 1.0e+06     # a coefficient beyond this magnitude: diverged, reset to last good
+    max_prediction_error: 1.0      # a sample predicted worse than this is skipped [rad]
+    max_abs_parameter: 1.0e+06     # a coefficient beyond this: diverged, reset to the last good
     max_pole_radius: 1.0           # keep the roots of A inside this radius, in [0.1, 2]

@@ -21,10 +21,10 @@
     gpc:                      # also the tuning of mvc's fallback
       prediction_start: 1     # N1, first predicted sample in the cost [samples], 1..100
       horizon: 20             # N2, last predicted sample [samples], 1..500, >= N1
-      control_horizon: 1      # Nu, future moves optimised [samples], 1..50, <= N2 - N1 + 1
-      move_weight: 100.0      # lambda, weight of du^2 against the error in degrees [deg^2/V^2]
+      control_horizon: 2      # Nu, future moves optimised [samples], 1..50, <= N2 - N1 + 1
+      move_weight: 200.0      # lambda, weight of du^2 against the error in degrees [deg^2/V^2]
       observer: [-0.8]        # t1.. of T = 1 + t1 q^-1 + ... (roots inside the unit circle)
-      reference_alpha: 0.9    # pole of the first-order reference model, 0..0.999 (0: none)
+      reference_alpha: 0.93   # pole of the first-order reference model, 0..0.999 (0: none)
       step_threshold: 0.02    # reference increments above this per sample are steps [rad]
       u_min: 0.0              # lowest output [V]
       u_max: 10.0             # highest output [V]
