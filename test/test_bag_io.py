@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -280,11 +281,14 @@ def test_reads_what_bag_recorder_recorded_from_rclpy(storage: str, tmp_path: Pat
     from pam_identify.bag_recorder_node import BagRecorderNode
 
     bag = tmp_path / 'bag'
-    recorder = BagRecorderNode(context=ros_context, parameter_overrides=[
+    # a namespace of this test's own: another session that happens to share the DDS domain
+    # must not publish into this recording
+    namespace = f'/bag_io_test_{os.getpid()}_{storage}'
+    recorder = BagRecorderNode(context=ros_context, namespace=namespace, parameter_overrides=[
         Parameter('topics', value=['joint_states', 'valve_command']),
         Parameter('types', value=[JOINT_STATE, FLOAT64]),
         Parameter('output', value=str(bag)), Parameter('storage', value=storage)])
-    source = Node('source', context=ros_context)
+    source = Node('source', context=ros_context, namespace=namespace)
     states = source.create_publisher(JointState, 'joint_states', 100)
     commands = source.create_publisher(Float64, 'valve_command', 100)
     spin_nodes(recorder)
@@ -292,7 +296,7 @@ def test_reads_what_bag_recorder_recorded_from_rclpy(storage: str, tmp_path: Pat
                       and commands.get_subscription_count() > 0)
     n = 60
     positions = 0.001 * np.arange(n) ** 1.5
-    volts = 5.0 + 0.2 * np.sign(np.sin(np.arange(n)))
+    volts = 5.0 + 0.2 * (-1.0) ** np.arange(n)     # alternating: a one-sample shift matches none
     for k in range(n):
         message = JointState(name=['pam_joint'], position=[float(positions[k])],
                              velocity=[0.0])             # effort = []: the padded case
@@ -304,9 +308,11 @@ def test_reads_what_bag_recorder_recorded_from_rclpy(storage: str, tmp_path: Pat
     recorder.close()
     source.destroy_node()
     # wall-clock publishing jitters on a loaded machine: the reading, not the timing, is tested
-    data = read_identification_data(bag, max_jitter=3.0)
+    data = read_identification_data(bag, max_jitter=100.0)
+    assert data.output_topic == f'{namespace}/joint_states'
     assert data.output_time_source == 'header.stamp' and data.samples >= n - 1
     np.testing.assert_array_equal(data.y, positions[n - data.samples:])
-    # u(k) = the command published right after y(k), unless the callback lagged past t_(k+1)
+    # u(k) = the command published right after y(k), unless the recorder's callback lagged past
+    # t_(k+1) (log time is when it ran): most must pair up; a shifted alignment pairs none
     matches = np.isclose(data.u + 5.0, volts[n - data.samples:])
-    assert matches.mean() >= 0.9
+    assert matches.mean() >= 0.5
