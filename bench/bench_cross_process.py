@@ -37,7 +37,6 @@ import math
 import os
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
