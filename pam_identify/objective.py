@@ -1,0 +1,369 @@
+"""Population fitness of ARX candidates, ``F = 1 / MSE`` (paper eqs. 3 and 6), all at once."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+from pam_identify.arx import ArxModel
+
+__all__ = ['CRITERIA', 'MAX_DELAY', 'IdentificationError', 'ModelStructure', 'Objective',
+           'fitness_from_mse']
+
+CRITERIA = ('simulation', 'prediction')
+MAX_DELAY = 7  # largest delay a 3-bit gene (and the automatic delay search) can express [samples]
+
+
+class IdentificationError(ValueError):
+    """Identification data or options are unusable; the message names the bad value."""
+
+
+@dataclass(frozen=True)
+class ModelStructure:
+    """The structure searched for: orders, integrator form, offset term, sample time.
+
+    Attributes
+    ----------
+    na, nb : int
+        Orders of ``A`` and ``B`` (``na >= 1``, ``nb >= 1``).
+    integrator : bool
+        Fit ``A Δy = q^-d B u + c`` instead of ``A y = q^-d B u + c``.
+    offset : bool
+        Estimate the constant ``c`` (otherwise ``c = 0``).
+    sample_time : float
+        Sample period of the data [s].
+    """
+
+    na: int = 2
+    nb: int = 2
+    integrator: bool = False
+    offset: bool = False
+    sample_time: float = 0.01
+
+    @property
+    def n_theta(self) -> int:
+        """Length of the parameter vector ``[a..., b..., (c)]``."""
+        return self.na + self.nb + (1 if self.offset else 0)
+
+    @property
+    def order(self) -> int:
+        """Order of the full denominator (``A``, times ``Δ`` with an integrator)."""
+        return self.na + (1 if self.integrator else 0)
+
+    def parameter_names(self) -> list[str]:
+        """``['a1', ..., 'b1', ..., ('c')]``."""
+        names = [f'a{i + 1}' for i in range(self.na)] + [f'b{i + 1}' for i in range(self.nb)]
+        return names + ['c'] if self.offset else names
+
+    def model(self, theta: np.ndarray, delay: int) -> ArxModel:
+        """The :class:`ArxModel` of a parameter vector ``[a..., b..., (c)]``."""
+        theta = np.asarray(theta, dtype=float)
+        return ArxModel(a=tuple(theta[:self.na]), b=tuple(theta[self.na:self.na + self.nb]),
+                        delay=int(delay), integrator=self.integrator,
+                        offset=float(theta[-1]) if self.offset else 0.0,
+                        sample_time=self.sample_time)
+
+
+def fitness_from_mse(mse: np.ndarray) -> np.ndarray:
+    """``F = 1 / MSE`` (eqs. 3, 6); 0 where the MSE is not finite (unstable candidate).
+
+    An MSE below 1e-200 counts as 1e-200, so that sums of fitness stay finite.
+    """
+    mse = np.asarray(mse, dtype=float)
+    return np.where(np.isfinite(mse), 1.0 / np.maximum(mse, 1e-200), 0.0)
+
+
+def _stable(a: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` (P, na) whose ``A`` has every root in the closed unit disc."""
+    p, na = a.shape
+    if na == 1:
+        return np.abs(a[:, 0]) <= 1.0 + 1e-9
+    if na == 2:  # the stability triangle, with its edges (marginal poles) allowed
+        return (np.abs(a[:, 1]) <= 1.0 + 1e-9) & (np.abs(a[:, 0]) <= 1.0 + a[:, 1] + 1e-9)
+    companion = np.zeros((p, na, na))
+    companion[:, 0, :] = -a
+    companion[:, np.arange(1, na), np.arange(na - 1)] = 1.0
+    finite = np.all(np.isfinite(a), axis=1)
+    radius = np.full(p, np.inf)
+    radius[finite] = np.max(np.abs(np.linalg.eigvals(companion[finite])), axis=1)
+    return radius <= 1.0 + 1e-9
+
+
+class Objective:
+    """Mean squared error of many candidate models on one data set.
+
+    Parameters
+    ----------
+    u : numpy.ndarray
+        Input deviations from the operating point [V], shape (N,).
+    y : numpy.ndarray
+        Measured outputs [output unit], shape (N,).
+    structure : ModelStructure
+        Model structure of every candidate.
+    criterion : {'simulation', 'prediction'}
+        ``'simulation'``: free-run output error, :meth:`ArxModel.simulate` driven by ``u``
+        alone from the initial outputs ``ŷ(0 .. order-1)`` that fit best (estimated by linear
+        least squares for each candidate, as MATLAB's ``oe`` and ``compare`` estimate initial
+        conditions; see :meth:`initial_outputs`). ``'prediction'``: the one-step-ahead
+        (equation) error of :meth:`ArxModel.predict` from the measured outputs.
+    max_delay : int
+        Largest delay any candidate may have; it fixes the error window.
+
+    Notes
+    -----
+    The MSE of eq. 3 is taken over the window ``k = start .. N-1`` with
+    ``start = max(order, nb + max_delay)``, the same for every candidate and delay, so that
+    candidates with different delays compare fairly. ``evaluations`` counts candidates scored.
+
+    Starting the simulation from the *measured* first outputs instead would inject the
+    output noise into the initial state; on the paper's slow model (poles 0.98, 0.93) that
+    transient alone costs several σ² of MSE.
+    """
+
+    def __init__(self, u: np.ndarray, y: np.ndarray, structure: ModelStructure,
+                 criterion: str = 'simulation', max_delay: int = MAX_DELAY) -> None:
+        if criterion not in CRITERIA:
+            raise IdentificationError(
+                f"criterion must be one of {', '.join(CRITERIA)}, got {criterion!r}")
+        self.u = np.asarray(u, dtype=float)
+        self.y = np.asarray(y, dtype=float)
+        self.structure = structure
+        self.criterion = criterion
+        self.max_delay = int(max_delay)
+        self.start = max(structure.order, structure.nb + self.max_delay)
+        self.samples = self.y.size - self.start
+        self.evaluations = 0
+        n = self.y.size
+        lags = 1 + self.max_delay + structure.nb
+        self._u_lag = np.zeros((lags, n))  # _u_lag[j, k] = u(k - j)
+        for j in range(lags):
+            self._u_lag[j, j:] = self.u[:n - j]
+        order = structure.order
+        self._y_lag = np.zeros((order + 1, n))  # _y_lag[j, k] = y(k - j)
+        for j in range(order + 1):
+            self._y_lag[j, j:] = self.y[:n - j]
+
+    # -- building blocks -------------------------------------------------------------------
+    def _full_a(self, a: np.ndarray) -> np.ndarray:
+        """Denominators ``[1, a...]`` (times ``Δ`` with an integrator), shape (P, order + 1)."""
+        full = np.concatenate((np.ones((a.shape[0], 1)), a), axis=1)
+        if self.structure.integrator:
+            full = np.concatenate((full, np.zeros((a.shape[0], 1))), axis=1)
+            full[:, 1:] -= full[:, :-1].copy()
+        return full
+
+    def _forcing(self, b: np.ndarray, delay: np.ndarray) -> np.ndarray:
+        """``q^-d B u`` for every row, shape (P, N)."""
+        forcing = np.zeros((b.shape[0], self.u.size))
+        for m in range(b.shape[1]):
+            forcing += b[:, m:m + 1] * self._u_lag[1 + delay + m]
+        return forcing
+
+    def _basis(self, a_full: np.ndarray, forcing: np.ndarray) -> np.ndarray:
+        """Responses of one candidate over ``k = order .. N-1`` whose combination is ``ŷ``.
+
+        Rows: the response to ``forcing`` from rest, the free responses to each initial
+        output ``ŷ(i)``, ``i < order`` (combinations of the shifted impulse response ``h`` of
+        ``1/A``: the initial state of the transposed direct form acts as an input at the first
+        samples), and with an offset the response to ``c = 1`` (the step response ``Σh``).
+        """
+        order = self.structure.order
+        x = np.zeros((2, forcing.size - order))
+        x[0] = forcing[order:]
+        x[1, 0] = 1.0
+        filtered = signal.lfilter([1.0], a_full, x)
+        impulse = filtered[1]
+        shifted = [impulse] + [np.concatenate((np.zeros(m), impulse[:-m]))
+                               for m in range(1, order)]
+        rows = [filtered[0]]
+        for i in range(order):
+            rows.append(-sum(a_full[order + m - i] * shifted[m] for m in range(i + 1)))
+        if self.structure.offset:
+            rows.append(np.cumsum(impulse))
+        return np.array(rows)
+
+    def _check(self, a: np.ndarray, b: np.ndarray, delay: np.ndarray | int) -> tuple:
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        b = np.atleast_2d(np.asarray(b, dtype=float))
+        delay = np.broadcast_to(np.asarray(delay, dtype=int), (a.shape[0],))
+        if np.any((delay < 0) | (delay > self.max_delay)):
+            raise IdentificationError(f'delays must lie in 0..{self.max_delay}, got {delay}')
+        return a, b, delay
+
+    def _fit(self, a: np.ndarray, b: np.ndarray, delay: np.ndarray,
+             offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Simulation residual sums (P,) (``inf`` if unstable) and the best initial outputs
+        (P, order) of complete candidates."""
+        s = self.structure
+        p, order = a.shape[0], s.order
+        a_full = self._full_a(a)
+        forcing = self._forcing(b, delay)
+        skip = self.start - order
+        basis = np.zeros((p, 1 + order + (1 if s.offset else 0), self.samples))
+        stable = _stable(a) & np.all(np.isfinite(b), axis=1) & np.isfinite(offset)
+        with np.errstate(over='ignore', invalid='ignore'):
+            for i in np.flatnonzero(stable):
+                basis[i] = self._basis(a_full[i], forcing[i])[:, skip:]
+            stable &= np.all(np.isfinite(basis), axis=(1, 2))
+        basis[~stable] = 0.0
+        target = self.y[self.start:] - basis[:, 0]
+        if s.offset:
+            target = target - offset[:, None] * basis[:, -1]
+        rss, initial = _least_squares(basis[:, 1:1 + order], target)
+        return np.where(stable & np.isfinite(rss), rss, np.inf), initial
+
+    def mse_given_poles(self, a: np.ndarray, delay: np.ndarray | int
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """MSE of the best ``B`` (and ``c``) for each ``A`` and delay: ``B`` is solved, not
+        searched.
+
+        For a given ``A`` and delay, the model output is linear in ``b_1 .. b_nb``, in ``c``
+        and (for the simulation criterion) in the initial outputs, so these follow from one
+        linear least-squares fit over the window (variable projection, Golub & Pereyra 1973).
+        Simulation: the regressors are the input filtered by ``1/A`` from rest, shifted by
+        ``1 + d + m``, the free responses and the step response; differences from a start at
+        ``k = order`` are themselves free responses, so the span is exact. Prediction: the
+        regressors of eq. 8 with ``A`` fixed.
+
+        Parameters
+        ----------
+        a : numpy.ndarray
+            ``A`` coefficients, shape (P, na).
+        delay : numpy.ndarray or int
+            Delays, shape (P,).
+
+        Returns
+        -------
+        mse : numpy.ndarray
+            Shape (P,), ``inf`` for unstable or degenerate candidates.
+        theta : numpy.ndarray
+            The parameter vectors ``[a..., b..., (c)]``, shape (P, n_theta).
+        """
+        s = self.structure
+        a, _, delay = self._check(a, np.zeros((np.atleast_2d(a).shape[0], 1)), delay)
+        p, order, nb = a.shape[0], s.order, s.nb
+        self.evaluations += p
+        end = self.y.size
+        rows = nb + (1 if s.offset else 0)
+        if self.criterion == 'prediction':
+            basis = np.ones((p, rows, self.samples))
+            for m in range(nb):
+                basis[:, m] = self._u_lag[1 + delay + m][:, self.start:]
+            target = self.y[self.start:] + self._full_a(a)[:, 1:] @ self._y_lag[1:, self.start:]
+            stable = np.all(np.isfinite(a), axis=1)
+        else:
+            rows += order
+            a_full = self._full_a(a)
+            basis = np.zeros((p, rows, self.samples))
+            x = np.zeros((2, self.y.size))
+            x[0] = self.u
+            x[1, order] = 1.0
+            stable = _stable(a)
+            with np.errstate(over='ignore', invalid='ignore'):
+                for i in np.flatnonzero(stable):
+                    filtered, impulse = signal.lfilter([1.0], a_full[i], x)
+                    for m in range(nb):
+                        lag = 1 + delay[i] + m
+                        basis[i, m] = filtered[self.start - lag:end - lag]
+                    for j in range(order):
+                        for k in range(j + 1):
+                            basis[i, nb + j] -= (a_full[i, order + k - j]
+                                                 * impulse[self.start - k:end - k])
+                    if s.offset:
+                        basis[i, -1] = np.cumsum(impulse)[self.start:]
+                stable &= np.all(np.isfinite(basis), axis=(1, 2))
+            basis[~stable] = 0.0
+            target = np.broadcast_to(self.y[self.start:], (p, self.samples))
+        rss, coefficients = _least_squares(basis, target)
+        ok = stable & np.isfinite(rss) & np.all(np.isfinite(coefficients), axis=1)
+        theta = np.concatenate((a, coefficients[:, :nb]), axis=1)
+        if s.offset:
+            theta = np.concatenate((theta, coefficients[:, -1:]), axis=1)
+        theta[~ok, a.shape[1]:] = 0.0
+        return np.where(ok, np.maximum(rss, 0.0) / self.samples, np.inf), theta
+
+    # -- scores ----------------------------------------------------------------------------
+    def _split(self, theta: np.ndarray, delay: np.ndarray | int) -> tuple:
+        s = self.structure
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        a, b, delay = self._check(theta[:, :s.na], theta[:, s.na:s.na + s.nb], delay)
+        offset = theta[:, -1] if s.offset else np.zeros(theta.shape[0])
+        return theta, a, b, delay, offset
+
+    def mse(self, theta: np.ndarray, delay: np.ndarray | int) -> np.ndarray:
+        """MSE over the window for each row of ``theta`` (P, n_theta); ``inf`` if unstable."""
+        theta, a, b, delay, offset = self._split(theta, delay)
+        self.evaluations += theta.shape[0]
+        if self.criterion == 'prediction':
+            with np.errstate(over='ignore', invalid='ignore'):
+                out = self._predictions(a, b, delay, offset)
+                error = np.mean((out[:, self.start:] - self.y[self.start:]) ** 2, axis=1)
+            return np.where(np.isfinite(error), error, np.inf)
+        rss, _ = self._fit(a, b, delay, offset)
+        return np.maximum(rss, 0.0) / self.samples
+
+    def _predictions(self, a: np.ndarray, b: np.ndarray, delay: np.ndarray,
+                     offset: np.ndarray) -> np.ndarray:
+        forcing = self._forcing(b, delay) + offset[:, None]
+        return forcing - self._full_a(a)[:, 1:] @ self._y_lag[1:]
+
+    def initial_outputs(self, theta: np.ndarray, delay: int) -> np.ndarray:
+        """The ``y_initial`` (order,) that :meth:`ArxModel.simulate` needs to reproduce
+        this objective's simulation of one candidate (the measured ones for prediction)."""
+        theta, a, b, delay_array, offset = self._split(theta, delay)
+        order = self.structure.order
+        if self.criterion == 'prediction':
+            return self.y[:order].copy()
+        _, initial = self._fit(a, b, delay_array, offset)
+        return initial[0]
+
+    def outputs(self, theta: np.ndarray, delay: int) -> np.ndarray:
+        """Model output ``ŷ`` (N,) of one candidate under this criterion (NaN if unstable)."""
+        theta, a, b, delay_array, offset = self._split(theta, delay)
+        if self.criterion == 'prediction':
+            out = self._predictions(a, b, delay_array, offset)[0]
+            out[:self.start] = self.y[:self.start]
+            return out
+        rss, initial = self._fit(a, b, delay_array, offset)
+        if not np.isfinite(rss[0]):
+            return np.full(self.y.size, np.nan)
+        basis = self._basis(self._full_a(a)[0], self._forcing(b, delay_array)[0])
+        weights = np.concatenate(([1.0], initial[0], offset[:1] if self.structure.offset else []))
+        return np.concatenate((initial[0], weights @ basis))
+
+    def residuals(self, theta: np.ndarray, delay: int) -> np.ndarray:
+        """Output errors ``y - ŷ`` over the window for one parameter vector (for refinement)."""
+        self.evaluations += 1
+        return self.y[self.start:] - self.outputs(theta, delay)[self.start:]
+
+
+def _least_squares(basis: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batched linear least squares ``target[p] ≈ coefficients[p] @ basis[p]``.
+
+    ``basis`` (P, f, M), ``target`` (P, M). Normal equations on norm-equilibrated rows with
+    one step of iterative refinement, so the residual stays accurate for the nearly
+    collinear free responses of slow poles (and costs far less than a QR per candidate).
+    Rows that are all zero get coefficient 0. Returns the residual sums (P,) and the
+    coefficients (P, f).
+    """
+    p, f, _ = basis.shape
+    gram = np.empty((p, f, f))
+    for i in range(p):  # small BLAS products on contiguous rows beat one batched product
+        gram[i] = basis[i] @ basis[i].T
+    diagonal = np.einsum('pff->pf', gram)
+    positive = diagonal > 0
+    scale = np.where(positive, 1.0 / np.sqrt(np.where(positive, diagonal, 1.0)), 0.0)
+    equilibrated = gram * scale[:, :, None] * scale[:, None, :]
+    equilibrated += np.eye(f) * (1e-12 + ~positive)[:, :, None]
+    with np.errstate(over='ignore', invalid='ignore'):
+        inverse = np.linalg.inv(equilibrated) * scale[:, :, None] * scale[:, None, :]
+        beta = np.einsum('pfg,pg->pf', inverse, np.einsum('pfm,pm->pf', basis, target))
+        residual = target - np.einsum('pf,pfm->pm', beta, basis)
+        correlation = np.einsum('pfm,pm->pf', basis, residual)
+        delta = np.einsum('pfg,pg->pf', inverse, correlation)
+        # ||r - δ B||² = ||r||² - δ·(B r) for δ = G⁻¹ B r: no second pass over the data
+        rss = (np.einsum('pm,pm->p', residual, residual)
+               - np.einsum('pf,pf->p', delta, correlation))
+    return rss, beta + delta
