@@ -316,3 +316,14 @@ def test_reads_what_bag_recorder_recorded_from_rclpy(storage: str, tmp_path: Pat
     # t_(k+1) (log time is when it ran): most must pair up; a shifted alignment pairs none
     matches = np.isclose(data.u + 5.0, volts[n - data.samples:])
     assert matches.mean() >= 0.5
+
+
+def test_reads_a_sqlite3_bag_without_message_definitions(tmp_path: Path) -> None:
+    """``ros2 bag record`` before Iron stored no definitions: the Jazzy types are assumed."""
+    import sqlite3
+    from contextlib import closing
+
+    bag, y, _ = lockstep_bag(tmp_path / 'bag', 'sqlite3')
+    with closing(sqlite3.connect(bag / 'bag.db3')) as db, db:
+        assert db.execute('DELETE FROM message_definitions').rowcount == 2
+    np.testing.assert_array_equal(read_identification_data(bag).y, y)
