@@ -110,8 +110,8 @@ class MvcControllerNode(Node):
             description='true: use the newest arx_params; false: the fixed model file')).value
         self._model_timeout = self.declare_parameter(
             'model_timeout', 0.5, ParameterDescriptor(
-                description='arx_params older than this are stale: the last model is kept and '
-                            'a warning says so [s]',
+                description='arx_params older than this (in joint_states time) are stale: '
+                            'the last model is kept and a warning says so [s]',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)]
             )).value
         self._configs = {name: declare_config(self, config_type(), f'{name}.')
@@ -133,7 +133,9 @@ class MvcControllerNode(Node):
         self._law = self._make_law(law, self._configs)
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
         self._estimate: ArxModel | None = None
-        self._estimate_time: float | None = None     # node clock [s] of the last arx_params
+        # joint_states time [s] when the last arx_params arrived (None: before any sample)
+        self._estimate_time: float | None = None
+        self._estimate_key: tuple[str, tuple[float, ...]] | None = None
         self._preview: ReferencePreview | None = None
         self._reference: ReferencePreview | None = None
         self._said: set[str] = set()
@@ -214,20 +216,22 @@ class MvcControllerNode(Node):
             self._said.add(key)
             self.get_logger().warning(text)
 
-    def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_arx_params(self, message: Float64MultiArray) -> None:
-        try:
-            model = model_from_message(message, self._template)
-        except (ModelError, ValueError) as err:
-            self.counters['rejected_models'] += 1
-            self.get_logger().warning(f'rejected arx_params: {err}', throttle_duration_sec=5.0)
-            return
-        if self._estimate is None:
-            self.get_logger().info('first arx_params received')
-        self._estimate = model
-        self._estimate_time = self._now()
+        key = (message.layout.dim[0].label if message.layout.dim else '', tuple(message.data))
+        if key != self._estimate_key:     # unchanged estimates (dead zone) need no rebuild
+            try:
+                model = model_from_message(message, self._template)
+            except (ModelError, ValueError) as err:
+                self.counters['rejected_models'] += 1
+                self.get_logger().warning(f'rejected arx_params: {err}',
+                                          throttle_duration_sec=5.0)
+                return
+            if self._estimate is None:
+                self.get_logger().info('first arx_params received')
+            self._estimate, self._estimate_key = model, key
+        # Ages count in the loop's own time (joint_states stamps), whatever the node clock.
+        latest = self._joint.last_time
+        self._estimate_time = latest if math.isfinite(latest) else None
         if self._stale:
             self._stale = False
             self.get_logger().info('arx_params arrive again')
@@ -250,6 +254,8 @@ class MvcControllerNode(Node):
 
     # -- one control step ----------------------------------------------------------------------
     def _model(self, now: float) -> ArxModel | None:
+        if self._estimate is not None and self._estimate_time is None:
+            self._estimate_time = now            # arrived before the first sample
         if not self._adaptive:
             return self._file_model
         if self._estimate_time is not None and not self._stale and \
@@ -275,7 +281,7 @@ class MvcControllerNode(Node):
             self.get_logger().warning(f'dropped joint_states: {reason}',
                                       throttle_duration_sec=5.0)
             return
-        now = self._now()
+        now = sample.time
         model = self._model(now)
         reference = self._reference_vector(sample.time)
         voltage, holding, computed = VALVE_CENTRE, True, False

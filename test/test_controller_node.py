@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -135,11 +134,11 @@ def test_holds_5v_without_model_says_so_once_then_controls(loop: Any, capfd: Any
     voltage = side.exchange(0.0, 1.2)
     assert voltage > 5.0, 'positive error and positive gain: the valve must open upwards'
     assert side.diagnostics[-1]['holding'] == 0.0
-    time.sleep(0.3)                                         # let the model grow stale
-    assert 0.0 <= side.exchange(0.0, 1.21) <= 10.0
-    assert side.diagnostics[-1]['holding'] == 0.0          # the last model is kept
-    assert side.diagnostics[-1]['model_age'] > 0.2
-    side.exchange(0.0, 1.22)
+    assert side.diagnostics[-1]['model_age'] == pytest.approx(TS)
+    assert 0.0 <= side.exchange(0.0, 1.5) <= 10.0         # 0.3 s later: the model is stale
+    assert side.diagnostics[-1]['holding'] == 0.0          # ... and kept
+    assert side.diagnostics[-1]['model_age'] == pytest.approx(0.31)
+    side.exchange(0.0, 1.51)
     err = capfd.readouterr().err
     assert err.count('no usable model yet for gpc') == 1, err
     assert err.count('keeping the last model') == 1, err
