@@ -206,7 +206,7 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
         Valve voltage held over ``[t_k, t_k+1)`` [V].
     step_times : sequence of float
         Times of the reference steps [s]; each step is judged until ``step_lookahead`` before
-        the next one (at most half-way), or the end.
+        the next one (at most half-way), the next disturbance event, or the end.
     disturbances : sequence of (time, label)
         Disturbance events; each is judged until the next event (or the end).
     config : MetricsConfig, optional
@@ -246,14 +246,15 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     tail = t >= t[-1] - config.steady_state_window
 
     step_list = sorted(float(s) for s in step_times)
+    events = sorted((float(time_), str(label)) for time_, label in disturbances)
     steps = []
     for i, step_time in enumerate(step_list):
         end = (max(step_list[i + 1] - config.step_lookahead, (step_time + step_list[i + 1]) / 2)
                if i + 1 < len(step_list) else math.inf)
+        end = min([end] + [e for e, _ in events if e > step_time])
         result = _step_metrics(t, r, y, step_time, end, config)
         if result is not None:
             steps.append(result)
-    events = sorted((float(time_), str(label)) for time_, label in disturbances)
     responses = []
     for i, (event_time, label) in enumerate(events):
         end = events[i + 1][0] if i + 1 < len(events) else math.inf

@@ -139,3 +139,14 @@ def test_bad_config_is_refused():
     from pam_sim.parameters import ConfigError
     with pytest.raises(ConfigError, match='settling_band'):
         evaluate([0, 1], [0, 0], [0, 0], [5, 5], config=MetricsConfig(settling_band=0.0))
+
+
+def test_a_disturbance_ends_the_step_window():
+    t = np.arange(0, 10, TS)
+    r = np.where(t >= 1.0, 0.2, 0.0)
+    y = np.where(t >= 1.0, 0.2 * (1 - np.exp(-(t - 1.0) / 0.1)), 0.0)
+    y = y - np.where(t >= 5.0, 0.05 * np.exp(-(t - 5.0) / 0.3), 0.0)   # load pushes it back
+    result = evaluate(t, r, y, np.full_like(t, 5.0), step_times=[1.0],
+                      disturbances=[(5.0, 'load on')])
+    assert result.steps[0].settling_time == pytest.approx(0.1 * math.log(50), abs=2 * TS)
+    assert result.disturbances[0].peak_error == pytest.approx(0.05, rel=1e-3)
