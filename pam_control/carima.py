@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import signal
 
 from pam_identify.arx import ArxModel
 
@@ -75,13 +76,4 @@ class CarimaPredictor:
 
     @staticmethod
     def _step_response(a_m: np.ndarray, b_poly: np.ndarray, horizon: int) -> np.ndarray:
-        y = np.zeros(horizon + 1)
-        na = len(a_m) - 1
-        cumulative_b = np.cumsum(np.concatenate((b_poly, np.zeros(max(0, horizon + 1 - len(
-            b_poly))))))
-        for k in range(1, horizon + 1):
-            value = cumulative_b[k]
-            for i in range(1, min(na, k) + 1):
-                value -= a_m[i] * y[k - i]
-            y[k] = value
-        return y[1:]
+        return signal.lfilter(b_poly, a_m, np.ones(horizon + 1))[1:]

@@ -96,6 +96,9 @@ class GpcLaw:
         n2 = self.config.horizon
         #: w(j) = r_eff(j) + α^j (y(t) - r(t)): the reference model as one dot product.
         self._alpha_powers = self.config.reference_alpha ** np.arange(1, n2 + 1)
+        #: G[i, k] = g(N1 + i - k) (0 where the index is < 1), as indices into [0, g1, g2, ..].
+        rows = np.arange(self.config.prediction_start, n2 + 1)[:, None]
+        self._toeplitz_index = (rows - np.arange(self.config.control_horizon)[None, :]).clip(0)
         self._key: tuple | None = None
         self._n_y = 1
         self._n_u = 1
@@ -137,17 +140,11 @@ class GpcLaw:
         predictor = CarimaPredictor(model_rad, self._observer, c.horizon)
         n1, n2, nu = c.prediction_start, c.horizon, c.control_horizon
         g = predictor.step_response
-        rows = n2 - n1 + 1
         if nu == 1:
             column = g[n1 - 1:n2]
             gain = column / (float(column @ column) + self._lambda)
         else:
-            big_g = np.zeros((rows, nu))
-            for i in range(rows):
-                for k in range(nu):
-                    index = n1 + i - k          # step-response index j >= 1
-                    if index >= 1:
-                        big_g[i, k] = g[index - 1]
+            big_g = np.concatenate(([0.0], g))[self._toeplitz_index]
             gain = np.linalg.solve(big_g.T @ big_g + self._lambda * np.eye(nu), big_g.T)[0]
         full_gain = np.zeros(n2)
         full_gain[n1 - 1:] = gain

@@ -106,24 +106,26 @@ class MrlsEstimator:
     ``Δy`` in place of ``y`` (the regression of ``A Δy = q^-d B u + c``).
 
     Adaptive directional forgetting (Kulhavý 1987) in the form of Bobál, Böhm, Fessl, Macháček,
-    *Digital Self-tuning Controllers*, Springer 2005, §3.3 (eqs. 3.41–3.48), which is the
-    paper's eqs. 13–20 with its typos fixed: with ``ê = y_k − Θᵀ_{k−1} Φ_k`` and
-    ``ξ = Φᵀ C Φ`` (eq. 14),
+    *Digital Self-tuning Controllers*, Springer 2005, §3.3, in the order of its STCSL toolbox
+    (``sid.m``), which is the paper's eqs. 13–20 with its typos fixed: with
+    ``ê = y_k − Θᵀ_{k−1} Φ_k`` and ``ξ = Φᵀ_k C_{k−1} Φ_k`` (eq. 14),
 
     .. math::
 
         Θ_k = Θ_{k−1} + \\frac{C_{k−1} Φ_k}{1 + ξ} ê                                (13)
 
-        ε = φ_{k−1} − \\frac{1 − φ_{k−1}}{ξ}                                       (16)
+        η = ê² / λ_{k−1}                                                          (19)
+
+        φ_k = 1 / \\{1 + (1 + ρ) [\\ln(1 + ξ) + ((ν_{k−1} + 1) η / (1 + ξ + η) − 1)
+        ξ / (1 + ξ)]\\}                                                            (17)
+
+        ε = φ_k − \\frac{1 − φ_k}{ξ}                                               (16)
 
         C_k = C_{k−1} − \\frac{C_{k−1} Φ Φᵀ C_{k−1}}{ε^{-1} + ξ}                   (15)
 
-        λ_k = φ_{k−1} (λ_{k−1} + ê² / (1 + ξ)), \\quad ν_k = φ_{k−1}(ν_{k−1} + 1),
-        \\quad η = ê² / λ_k                                                        (18–20)
+        ν_k = φ_k (ν_{k−1} + 1), \\quad λ_k = φ_k (λ_{k−1} + ê² / (1 + ξ))         (18, 20)
 
-        φ_k = 1 / \\{1 + (1 + ρ) [\\ln(1 + ξ) + ((ν_k + 1) η / (1 + ξ + η) − 1)
-        ξ / (1 + ξ)]\\}                                                            (17)
-
+    (the paper's ``ξ_{k−1}`` in eqs. 16–17 is this ``ξ``, computed with ``C_{k−1}``).
     When ``ξ = 0`` (a zero regressor) eqs. 15–20 are skipped. Eq. 15 is evaluated as
     ``C − ε/(φ(1 + ξ)) CΦΦᵀC`` (the same value, since ``(ε^{-1} + ξ) ε = φ(1 + ξ)``), which
     needs no division by ``ε`` and keeps ``C`` positive definite for ``φ > 0``. ``C`` stays
