@@ -281,6 +281,11 @@ class MvcControllerNode(Node):
             self.get_logger().warning(f'dropped joint_states: {reason}',
                                       throttle_duration_sec=5.0)
             return
+        if sample.restarted:
+            self.get_logger().warning(reason)
+            self._law.reset()
+            if self._estimate_time is not None:
+                self._estimate_time = sample.time
         now = sample.time
         model = self._model(now)
         reference = self._reference_vector(sample.time)
@@ -319,6 +324,7 @@ class MvcControllerNode(Node):
         age = (now - self._estimate_time) if self._estimate_time is not None else -1.0
         counters = dict(self.counters)
         counters['dropped_messages'] += self._joint.dropped
+        counters['time_restarts'] = self._joint.restarts
         names = ['error', 'u_unsaturated', 'saturated', 'fallback', 'model_age', 'law',
                  'holding', *counters]
         values = [error, unsaturated, float(saturated), float(fallback), age,

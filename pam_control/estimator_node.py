@@ -36,7 +36,8 @@ from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
            'LabelledPublisher',
-           'read_labelled_array', 'model_to_message', 'model_from_message', 'JointSample',
+           'read_labelled_array', 'model_to_message', 'model_from_message', 'RESTART_JUMP',
+           'JointSample',
            'JointStateFilter', 'main']
 
 #: Initial model used when no model file is loaded (a one-time warning says so): a slow,
@@ -152,13 +153,23 @@ def model_from_message(message: Float64MultiArray, template: ArxModel) -> ArxMod
     return dataclasses.replace(template, a=a, b=b, offset=offset, covariance=None)
 
 
+#: A stamp this much earlier than the previous one starts a new run (joint_sim restarted,
+#: /clock reset) instead of being an out-of-order message [s].
+RESTART_JUMP = 1.0
+
+
 @dataclasses.dataclass(frozen=True)
 class JointSample:
-    """One accepted joint state: time [s], angle [rad], angular velocity [rad/s]."""
+    """One accepted joint state: time [s], angle [rad], angular velocity [rad/s].
+
+    ``restarted``: the stamp went back by more than :data:`RESTART_JUMP`, the first sample of a
+    new run; the history of the previous one no longer applies.
+    """
 
     time: float
     position: float
     velocity: float
+    restarted: bool = False
 
 
 class JointStateFilter:
@@ -168,13 +179,18 @@ class JointStateFilter:
         self.joint_name = joint_name
         self.last_time = -math.inf
         self.dropped = 0
+        self.restarts = 0
 
     def accept(self, message: JointState) -> tuple[JointSample | None, str]:
-        """The sample, or None and the reason it was dropped (counted in ``dropped``)."""
+        """The sample, or None and the reason it was dropped (counted in ``dropped``).
+
+        A restarted sample comes with the reason (for a warning) and counts in ``restarts``.
+        """
         sample, reason = self._parse(message)
         if sample is None:
             self.dropped += 1
         else:
+            self.restarts += sample.restarted
             self.last_time = sample.time
         return sample, reason
 
@@ -192,6 +208,10 @@ class JointStateFilter:
         if not math.isfinite(velocity):
             velocity = 0.0
         time = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        if time < self.last_time - RESTART_JUMP:
+            return JointSample(time, position, velocity, restarted=True), (
+                f'joint_states time went back from {self.last_time:.3f} s to {time:.3f} s: '
+                'a new run, history restarted')
         if time <= self.last_time:
             return None, f'stamp {time:.6f} s not after the last one {self.last_time:.6f} s'
         return JointSample(time, position, velocity), ''
@@ -291,6 +311,11 @@ class MrlsEstimatorNode(Node):
             self.get_logger().warning(f'dropped joint_states: {reason}',
                                       throttle_duration_sec=5.0)
             return
+        if sample.restarted:
+            self.get_logger().warning(reason)
+            # Keep the estimate and its covariance; forget the regressor and the pairing.
+            self._estimator = MrlsEstimator(self._estimator.model, self._config)
+            self._pending, self._last_voltage, self._voltages_since_sample = None, None, 0
         if self._pending is not None:
             # Two samples with no voltage between them: joint_sim publishes none (lost, or not
             # running); the voltage held last is the best guess for the earlier one.
@@ -324,9 +349,9 @@ class MrlsEstimatorNode(Node):
             if isinstance(value, (bool, int, float)):
                 names.append(item.name.rstrip('_'))
                 values.append(value)
-        names += ['dropped_messages', 'unpaired_samples', 'reordered_samples']
+        names += ['dropped_messages', 'unpaired_samples', 'reordered_samples', 'time_restarts']
         values += [self._joint.dropped + self.dropped_inputs, self.unpaired_samples,
-                   self.reordered_samples]
+                   self.reordered_samples, self._joint.restarts]
         self._diagnostics_pub.publish(names, values)
 
 

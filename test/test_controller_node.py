@@ -247,7 +247,7 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
     side.exchange(0.0, 5.0)
     bad_states = [joint_state(math.nan, 5.01), joint_state(math.inf, 5.02),
                   joint_state(-math.inf, 5.03), JointState(),
-                  joint_state(0.0, 5.04, name='other'), joint_state(0.0, 4.0)]
+                  joint_state(0.0, 5.04, name='other'), joint_state(0.0, 4.5)]
     for count, message in enumerate(bad_states, start=1):
         # one at a time: the sensor-data QoS queue (depth 5, best effort) may drop a burst
         side.states.publish(message)
@@ -275,6 +275,10 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
     assert side.diagnostics[-1]['dropped_messages'] == expected
     assert side.diagnostics[-1]['rejected_models'] == 4
     assert all(math.isfinite(v) for v in side.diagnostics[-1].values())
+    # A stamp more than 1 s back is a new run (joint_sim restarted): answered, law restarted.
+    assert 0.0 <= side.exchange(0.0, 0.0) <= 10.0
+    assert side.diagnostics[-1]['time_restarts'] == 1
+    assert side.diagnostics[-1]['dropped_messages'] == expected
 
 
 def test_preview_is_indexed_by_time() -> None:

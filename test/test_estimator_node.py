@@ -231,7 +231,7 @@ def test_bad_messages_dropped_counted_and_estimate_kept(loop: Any) -> None:
     plant.exchange(0.01, 10.01, 5.5)
     bad = [joint_state(math.nan, 10.02), joint_state(math.inf, 10.03),
            joint_state(0.0, 10.04, name='other_joint'), JointState(),
-           joint_state(0.0, 9.0)]
+           joint_state(0.0, 9.5)]                      # out of order (by less than 1 s)
     for count, message in enumerate(bad, start=1):
         # one at a time: the sensor-data QoS queue (depth 5, best effort) may drop a burst
         plant.states.publish(message)
@@ -244,6 +244,15 @@ def test_bad_messages_dropped_counted_and_estimate_kept(loop: Any) -> None:
     diagnostics = labelled(plant.diagnostics[-1])
     assert diagnostics['dropped_messages'] == len(bad) + 1
     assert diagnostics['skipped_nonfinite'] == 0       # nothing bad reached the core
+    # Time going back by more than RESTART_JUMP is a new run (joint_sim restarted): accepted,
+    # the estimate kept, its first sample unpaired (no voltage of the new run before it).
+    estimate = list(answer.data)
+    answer = plant.exchange(0.0, 0.0, 5.5)
+    diagnostics = labelled(plant.diagnostics[-1])
+    assert diagnostics['time_restarts'] == 1 and diagnostics['dropped_messages'] == len(bad) + 1
+    assert list(answer.data) == estimate
+    answer = plant.exchange(0.01, 0.01, 5.5)
+    assert labelled(plant.diagnostics[-1])['unpaired_samples'] == 2   # start-up + restart
 
 
 def test_without_model_file_warns_once_and_starts_from_default(ros_context: Any,
