@@ -82,13 +82,10 @@ def _min_samples(na: int, nb: int, integrator: bool) -> int:
 
 def _choose(results: dict[str, Any]) -> str:
     """Method whose model ``--out`` writes: the highest fitness, MGA first on ties."""
-    order = sorted(results, key=lambda m: (-_finite(results[m].fitness), m != 'mga'))
-    return order[0]
-
-
-def _finite(value: float) -> float:
-    value = float(value)
-    return value if math.isfinite(value) else (math.inf if value > 0 else -math.inf)
+    def key(method: str) -> tuple[float, bool]:
+        fitness = float(results[method].fitness)
+        return (-fitness if not math.isnan(fitness) else math.inf, method != 'mga')
+    return min(results, key=key)
 
 
 def _settings(generations: int | None, population: int | None,
@@ -179,7 +176,7 @@ def _write_outputs(out: Path | None, report_dir: Path | None, results: dict[str,
                    data: IdentificationData, validation: IdentificationData | None,
                    chosen: str) -> None:
     """Render everything into temporary files beside the targets, then rename them in place."""
-    from pam_identify.report import write_report
+    from pam_identify.report import ALL_REPORT_FILES, write_report
 
     staged: list[tuple[Path, Path]] = []
     cleanup: list[Path] = []
@@ -205,8 +202,11 @@ def _write_outputs(out: Path | None, report_dir: Path | None, results: dict[str,
         for source, target in staged:
             if source.is_dir():
                 target.mkdir(exist_ok=True)
+                fresh = {item.name for item in source.iterdir()}
                 for item in source.iterdir():
                     os.replace(item, target / item.name)
+                for name in set(ALL_REPORT_FILES) - fresh:  # e.g. validation.png of a former run
+                    (target / name).unlink(missing_ok=True)
             else:
                 os.replace(source, target)
     finally:

@@ -32,13 +32,14 @@ from pam_identify.empirical import EmpiricalResponse, estimate_frequency_respons
 from pam_identify.objective import MAX_DELAY, ModelStructure, Objective
 
 __all__ = ['fit_percent', 'simulate_model', 'summarize', 'markdown_table', 'write_report',
-           'REPORT_FILES']
+           'REPORT_FILES', 'ALL_REPORT_FILES']
 
 DEG_PER_RAD = math.degrees(1.0)
 COLOURS = {'ls': 'tab:orange', 'ga': 'tab:green', 'mga': 'tab:blue'}
 LABELS = {'ls': 'LS', 'ga': 'GA', 'mga': 'MGA'}
 REPORT_FILES = ('identification.json', 'identification.md', 'data.png', 'convergence.png',
                 'outputs.png', 'frequency_response.png', 'residuals.png')
+ALL_REPORT_FILES = REPORT_FILES + ('validation.png',)  # the last only with a validation bag
 
 
 def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
@@ -199,13 +200,12 @@ def _percent(value: float | None) -> str:
 
 # -- figures ---------------------------------------------------------------------------------
 def _save(figure: Figure, path: Path) -> None:
-    figure.tight_layout()
     figure.savefig(path, dpi=110)
 
 
 def plot_data(path: Path, data: IdentificationData) -> None:
     """Figure 2: the input (valve voltage) and the output (joint angle)."""
-    figure = Figure(figsize=(10, 5.5))
+    figure = Figure(figsize=(10, 5.5), layout='constrained')
     top, bottom = figure.subplots(2, 1, sharex=True)
     top.step(data.time, data.u + data.input_offset, where='post', lw=0.8, color='tab:purple')
     top.set_ylabel('valve voltage [V]')
@@ -230,7 +230,7 @@ def plot_convergence(path: Path, results: Mapping[str, Any]) -> None:
     panels = names + (['delay'] if any('best_delay' in r.history for r in evolved.values())
                       else [])
     rows = math.ceil(max(len(panels), 1) / 2)
-    figure = Figure(figsize=(11, 3.4 + 2.3 * rows))
+    figure = Figure(figsize=(11, 3.4 + 2.3 * rows), layout='constrained')
     grid = figure.add_gridspec(1 + rows, 2, height_ratios=[1.4] + [1] * rows)
     fitness_axis = figure.add_subplot(grid[0, :])
     for method, result in evolved.items():
@@ -300,7 +300,7 @@ def plot_outputs(path: Path, results: Mapping[str, Any], data: IdentificationDat
                  title: str = 'Simulated model outputs against the measured one (paper Fig. 5)'
                  ) -> None:
     """Figure 5 (and the validation figure): measured and free-run simulated joint angle."""
-    figure = Figure(figsize=(11, 4.8))
+    figure = Figure(figsize=(11, 4.8), layout='constrained')
     axis = figure.add_subplot(1, 1, 1)
     axis.plot(data.time, data.y * DEG_PER_RAD, color='k', lw=1.6, label='measured')
     for method, result in results.items():
@@ -325,7 +325,7 @@ def plot_frequency_response(path: Path, results: Mapping[str, Any],
     nyquist = 0.5 / sample_time
     frequencies = np.logspace(np.log10(max(empirical.frequencies[0], 1e-3)),
                               np.log10(nyquist), 300)
-    figure = Figure(figsize=(10, 7))
+    figure = Figure(figsize=(10, 7), layout='constrained')
     magnitude, phase = figure.subplots(2, 1, sharex=True)
     good = empirical.coherence >= 0.5
     emp_mag = 20 * np.log10(np.abs(empirical.response) * DEG_PER_RAD)
@@ -357,7 +357,7 @@ def plot_frequency_response(path: Path, results: Mapping[str, Any],
 
 def plot_residuals(path: Path, results: Mapping[str, Any], data: IdentificationData) -> None:
     """Simulation residuals ``y - ŷ`` [deg] per method, over time and as a histogram."""
-    figure = Figure(figsize=(11, 2.4 * max(len(results), 1) + 0.6))
+    figure = Figure(figsize=(11, 2.4 * max(len(results), 1) + 0.6), layout='constrained')
     axes = figure.subplots(max(len(results), 1), 2, squeeze=False,
                            gridspec_kw={'width_ratios': [4, 1]})
     for row, (method, result) in enumerate(results.items()):

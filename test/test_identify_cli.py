@@ -86,6 +86,20 @@ def cli_report_files() -> tuple[str, ...]:
     return REPORT_FILES
 
 
+def test_rerun_replaces_the_report(bags: dict[str, Path], tmp_path: Path) -> None:
+    report = tmp_path / 'report'
+    common = [str(bags['train']), '--method', 'ls', '--report-dir', str(report)]
+    assert cli.main([*common, '--validate', str(bags['validate'])]) == 0
+    assert (report / 'validation.png').exists()
+    (report / 'notes.txt').write_text('mine\n')
+    assert cli.main([*common, '--delay', '0']) == 0
+    # the former run's validation figure is gone, its JSON replaced, foreign files kept
+    assert not (report / 'validation.png').exists() and (report / 'notes.txt').exists()
+    document = json.loads((report / 'identification.json').read_text())
+    assert document['methods']['ls']['delay'] == 0 and 'validation' not in document
+    assert [p.name for p in tmp_path.iterdir()] == ['report']
+
+
 def test_progress_per_generation_on_stderr(bags: dict[str, Path],
                                            capsys: pytest.CaptureFixture) -> None:
     code = cli.main([str(bags['train']), '--method', 'mga', '--generations', '5',
