@@ -46,8 +46,8 @@ from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, load_model, model_to_parameters
 from pam_sim.parameters import ConfigError
 
-__all__ = ['ExperimentError', 'RunResult', 'run_scenario', 'write_results', 'comparison_table',
-           'experiment', 'main', 'EXECUTORS', 'OPEN_LOOP']
+__all__ = ['ExperimentError', 'LoopTiming', 'RunResult', 'run_scenario', 'write_results',
+           'comparison_table', 'experiment', 'main', 'EXECUTORS', 'OPEN_LOOP']
 
 PROG = 'pam_experiment'
 EXECUTORS = ('events', 'single')
@@ -69,6 +69,15 @@ class ExperimentError(RuntimeError):
     """A run could not be set up or did not finish (the message says which and why)."""
 
 
+@dataclass(frozen=True)
+class LoopTiming:
+    """How long a run without logging took (benchmarks)."""
+
+    steps: int
+    wall_seconds: float      # wall-clock time of the loop [s]
+    cpu_seconds: float       # CPU time of this process over the loop [s]
+
+
 @dataclass
 class RunResult:
     """One scenario run with one law: the signals, the figures and how the run went."""
@@ -81,6 +90,7 @@ class RunResult:
     fallback_fraction: float = 0.0
     bag: Path | None = None
     wall_seconds: float = 0.0
+    cpu_seconds: float = 0.0
     estimator_diagnostics: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -244,7 +254,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
                  storage: str = 'mcap', record_bag: bool = True, executor: str = 'events',
                  wall_timeout: float | None = None,
                  controller_overrides: Mapping[str, Any] | None = None,
-                 preview_decimation: int = 10, log: bool = True) -> RunResult | None:
+                 preview_decimation: int = 10, log: bool = True) -> RunResult | LoopTiming:
     """Run ``scenario`` with control law ``law`` through the whole loop in this process.
 
     Parameters
@@ -274,7 +284,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         with H = 50 covers a horizon of 41 samples and saves ≈ 0.15 ms per step).
     log : bool
         Collect the signals and return a :class:`RunResult`; without (benchmarks), only the
-        loop runs and None is returned.
+        loop runs and its :class:`LoopTiming` is returned.
 
     Raises
     ------
@@ -319,7 +329,6 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     rclpy.init(context=context, args=[])
     nodes: list[Any] = []
     spinner = None
-    started = time.perf_counter()
     try:
         def add(factory: Callable[..., Any], name: str, pairs: Sequence[tuple[str, Any]],
                 sim_time: bool = True) -> Any:
@@ -369,9 +378,9 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         spinner = _make_executor(executor, context)
         for node in nodes:
             spinner.add_node(node)
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         spinner.spin_until_future_complete(simulator.finished_future, timeout_sec=timeout)
-        wall = time.perf_counter() - started
+        wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
         if simulator.finished_future.done() and log:
             # the last messages may still be queued for the logger
             spinner.spin_until_future_complete(done, timeout_sec=5.0)
@@ -387,9 +396,11 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
             node.destroy_node()
         rclpy.try_shutdown(context=context)
     if logger is None:
-        return None
+        return LoopTiming(steps=simulator.counters['steps'], wall_seconds=wall, cpu_seconds=cpu)
     logger.decode()
-    return _result(scenario, law, logger, bag_path, wall)
+    result = _result(scenario, law, logger, bag_path, wall)
+    result.cpu_seconds = cpu
+    return result
 
 
 def _result(scenario: Scenario, law: str, logger: _Logger, bag: Path | None,
