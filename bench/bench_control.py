@@ -1,6 +1,6 @@
 """Per-sample cost of the MRLS update and of each control law, beside plain numpy baselines.
 
-Run: ``python bench/bench_control.py`` (one core; prints µs per sample). Goals (issue 4):
+Run: ``python bench/bench_control.py`` (one core; prints CPU µs per sample). Goals (issue 4):
 estimator update <= 20 µs, gpc <= 100 µs. The baselines are measured in the same run:
 a textbook RLS (``np.outer``, ``np.linalg``-free but allocation-heavy, eqs. 11–12) and a
 textbook GPC that rebuilds ``G`` and solves ``(GᵀG + λI) Δu = Gᵀ(w - f)`` with
@@ -33,14 +33,18 @@ def data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def per_sample(factory, n: int, repeats: int = 3) -> float:
-    """Best of ``repeats`` runs of ``factory()(k)`` for k in 0..n-1, in µs per call."""
+    """Best of ``repeats`` runs of ``factory()(k)`` for k in 0..n-1, in µs of CPU per call.
+
+    CPU time of this process (``time.process_time``), so other processes sharing the core do
+    not inflate the figure; the wall-clock cost on an idle core is about the same.
+    """
     best = math.inf
     for _ in range(repeats):
         function = factory()
-        start = time.perf_counter()
+        start = time.process_time()
         for k in range(n):
             function(k)
-        best = min(best, (time.perf_counter() - start) / n)
+        best = min(best, (time.process_time() - start) / n)
     return best * 1e6
 
 
@@ -128,7 +132,7 @@ def main() -> int:
                  per_sample(baseline_factory, n)))
 
     width = max(len(label) for label, _ in rows)
-    print(f'per-sample cost, {n} samples, best of 3 (µs)')
+    print(f'per-sample CPU cost, {n} samples, best of 3 (µs)')
     for label, cost in rows:
         print(f'  {label:<{width}}  {cost:8.1f}')
     mrls, rls = rows[0][1], rows[3][1]

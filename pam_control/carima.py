@@ -2,12 +2,26 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy import signal
 
 from pam_identify.arx import ArxModel
 
 __all__ = ['CarimaPredictor']
+
+
+@lru_cache(maxsize=16)
+def _shift_skeleton(n_y: int, n_u: int) -> np.ndarray:
+    """The constant part of the state transition: the two shift registers of ``s``."""
+    size = n_y + n_u
+    phi = np.zeros((size, size))
+    phi[1:n_y, :n_y - 1] = np.eye(n_y - 1)
+    if n_u > 1:
+        phi[n_y + 1:, n_y:size - 1] = np.eye(n_u - 1)
+    phi.setflags(write=False)
+    return phi
 
 
 class CarimaPredictor:
@@ -55,19 +69,22 @@ class CarimaPredictor:
             y_row += b_poly[1] * du_row
         for i in range(2, nbp):                    # Δu_f(t+1-i) = state entry i-2 of the u part
             y_row[self.n_y + i - 2] += b_poly[i]
-        phi = np.zeros((size, size))
+        phi = _shift_skeleton(self.n_y, self.n_u).copy()
         phi[0] = y_row
-        phi[1:self.n_y, :self.n_y - 1] = np.eye(self.n_y - 1)
         phi[self.n_y] = du_row
-        if self.n_u > 1:
-            phi[self.n_y + 1:, self.n_y:size - 1] = np.eye(self.n_u - 1)
         h = np.zeros(size)
         h[:nt + 1] = t_poly
+        # rows[j-1] = h Φ^j by doubling: rows[k:2k] = rows[:k] Φ^k (log2(N2) products)
         rows = np.empty((horizon, size))
-        row = h
-        for j in range(horizon):
-            row = row @ phi
-            rows[j] = row
+        rows[0] = h @ phi
+        power = phi
+        done = 1
+        while done < horizon:
+            count = min(done, horizon - done)
+            rows[done:done + count] = rows[:count] @ power
+            done += count
+            if done < horizon:
+                power = power @ power
         #: ``free_map[j-1] @ s`` is the free response ``f(t + j)``, j = 1..N2.
         self.free_map = rows
         #: Step response ``g_j`` of ``q^-1-d B / A_m``, j = 1..N2.
