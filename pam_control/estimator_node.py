@@ -37,7 +37,7 @@ from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
            'LabelledPublisher',
            'read_labelled_array', 'model_to_message', 'model_from_message', 'RESTART_JUMP',
-           'JointSample',
+           'RESTART_SAMPLES', 'JointSample',
            'JointStateFilter', 'main']
 
 #: Initial model used when no model file is loaded (a one-time warning says so): a slow,
@@ -153,17 +153,19 @@ def model_from_message(message: Float64MultiArray, template: ArxModel) -> ArxMod
     return dataclasses.replace(template, a=a, b=b, offset=offset, covariance=None)
 
 
-#: A stamp this much earlier than the previous one starts a new run (joint_sim restarted,
-#: /clock reset) instead of being an out-of-order message [s].
+#: Stamps this much earlier than the previous one, RESTART_SAMPLES in a row and increasing,
+#: start a new run (joint_sim restarted, /clock reset); a single one is an old message [s].
 RESTART_JUMP = 1.0
+RESTART_SAMPLES = 3
 
 
 @dataclasses.dataclass(frozen=True)
 class JointSample:
     """One accepted joint state: time [s], angle [rad], angular velocity [rad/s].
 
-    ``restarted``: the stamp went back by more than :data:`RESTART_JUMP`, the first sample of a
-    new run; the history of the previous one no longer applies.
+    ``restarted``: the first accepted sample of a new run (stamps went back by more than
+    :data:`RESTART_JUMP`, :data:`RESTART_SAMPLES` times in a row); the history of the previous
+    run no longer applies.
     """
 
     time: float
@@ -180,6 +182,7 @@ class JointStateFilter:
         self.last_time = -math.inf
         self.dropped = 0
         self.restarts = 0
+        self._new_run: list[float] = []     # stamps of a possible new run, oldest first [s]
 
     def accept(self, message: JointState) -> tuple[JointSample | None, str]:
         """The sample, or None and the reason it was dropped (counted in ``dropped``).
@@ -209,11 +212,19 @@ class JointStateFilter:
             velocity = 0.0
         time = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
         if time < self.last_time - RESTART_JUMP:
+            if self._new_run and time <= self._new_run[-1]:
+                self._new_run = []
+            self._new_run.append(time)
+            if len(self._new_run) < RESTART_SAMPLES:
+                return None, (f'stamp {time:.6f} s is {self.last_time - time:.3f} s before the '
+                              'last one (an old message, or a new run if more follow)')
+            self._new_run = []
             return JointSample(time, position, velocity, restarted=True), (
                 f'joint_states time went back from {self.last_time:.3f} s to {time:.3f} s: '
                 'a new run, history restarted')
         if time <= self.last_time:
             return None, f'stamp {time:.6f} s not after the last one {self.last_time:.6f} s'
+        self._new_run = []
         return JointSample(time, position, velocity), ''
 
 

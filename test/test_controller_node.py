@@ -275,10 +275,14 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
     assert side.diagnostics[-1]['dropped_messages'] == expected
     assert side.diagnostics[-1]['rejected_models'] == 4
     assert all(math.isfinite(v) for v in side.diagnostics[-1].values())
-    # A stamp more than 1 s back is a new run (joint_sim restarted): answered, law restarted.
-    assert 0.0 <= side.exchange(0.0, 0.0) <= 10.0
+    # Stamps more than 1 s back, three in a row, are a new run (joint_sim restarted): the
+    # third is answered and the law restarted; the first two count as dropped.
+    for count, time_s in enumerate((0.0, 0.01), start=len(bad_states) + 1):
+        side.states.publish(joint_state(0.0, time_s))
+        assert wait_for(lambda: controller._joint.dropped == count, 5.0)
+    assert 0.0 <= side.exchange(0.0, 0.02) <= 10.0
     assert side.diagnostics[-1]['time_restarts'] == 1
-    assert side.diagnostics[-1]['dropped_messages'] == expected
+    assert side.diagnostics[-1]['dropped_messages'] == expected + 2
 
 
 def test_preview_is_indexed_by_time() -> None:

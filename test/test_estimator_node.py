@@ -244,14 +244,18 @@ def test_bad_messages_dropped_counted_and_estimate_kept(loop: Any) -> None:
     diagnostics = labelled(plant.diagnostics[-1])
     assert diagnostics['dropped_messages'] == len(bad) + 1
     assert diagnostics['skipped_nonfinite'] == 0       # nothing bad reached the core
-    # Time going back by more than RESTART_JUMP is a new run (joint_sim restarted): accepted,
-    # the estimate kept, its first sample unpaired (no voltage of the new run before it).
+    # Stamps more than 1 s back three times in a row are a new run (joint_sim restarted): the
+    # third is accepted, the estimate kept, and it is unpaired (no voltage of the new run yet).
     estimate = list(answer.data)
-    answer = plant.exchange(0.0, 0.0, 5.5)
+    for time_s in (0.0, 0.01):
+        plant.states.publish(joint_state(0.0, time_s))
+        assert wait_for(lambda: estimator._joint.dropped == len(bad) + 1 + round(time_s * 100),
+                        5.0)
+    answer = plant.exchange(0.0, 0.02, 5.5)
     diagnostics = labelled(plant.diagnostics[-1])
-    assert diagnostics['time_restarts'] == 1 and diagnostics['dropped_messages'] == len(bad) + 1
+    assert diagnostics['time_restarts'] == 1 and diagnostics['dropped_messages'] == len(bad) + 3
     assert list(answer.data) == estimate
-    answer = plant.exchange(0.01, 0.01, 5.5)
+    answer = plant.exchange(0.01, 0.03, 5.5)
     assert labelled(plant.diagnostics[-1])['unpaired_samples'] == 2   # start-up + restart
 
 
