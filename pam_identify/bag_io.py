@@ -31,7 +31,7 @@ from rosbags.typesys.store import Typestore
 
 __all__ = ['BagError', 'IdentificationData', 'TopicSeries', 'JOINT_STATE_TYPE', 'FLOAT64_TYPE',
            'deserialize_cdr', 'read_identification_data', 'read_series', 'zoh_align',
-           'estimate_sample_time']
+           'estimate_sample_time', 'one_line']
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 FLOAT64_TYPE = 'std_msgs/msg/Float64'
@@ -41,10 +41,23 @@ STORAGE_SUFFIXES = ('.mcap', '.db3')
 MAX_CDR_PADDING = 7
 
 
+def one_line(text: str) -> str:
+    """``text`` as one line: its first line and its unindented ones, joined by '; '.
+
+    Parser messages (YAML, for one) quote the offending source in indented lines with a caret
+    under it; those add nothing on a single error line.
+    """
+    lines = [line.rstrip() for line in str(text).splitlines() if line.strip()]
+    if not lines:
+        return ''
+    return '; '.join([lines[0]] + [line for line in lines[1:] if not line[0].isspace()])
+
+
 class BagError(ValueError):
-    """A bag cannot be used for identification; the message says which bag and why."""
+    """A bag cannot be used for identification; the message (one line) says which bag, why."""
 
     def __init__(self, path: Path | str, reason: str) -> None:
+        reason = one_line(reason)
         super().__init__(f'{path}: {reason}')
         self.path = str(path)
         self.reason = reason
@@ -236,7 +249,7 @@ def read_series(path: Path | str, output_topic: str, input_topic: str,
         raise
     except Exception as err:  # rosbags raises many types on damaged files; name what it said
         raise BagError(path, 'cannot read bag, damaged or truncated '
-                             f'({type(err).__name__}: {err})') from None
+                             f'({type(err).__name__}: {one_line(str(err))})') from None
     for topic, times in ((out_topic, out_t), (in_topic, in_t)):
         if not times:
             raise BagError(path, f'topic {topic} has no messages')

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from pam_identify.arx import ModelError
-from pam_identify.bag_io import BagError, IdentificationData, read_identification_data
+from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
 from pam_identify.ga import GaSettings
 from pam_identify.identification import identify
 from pam_identify.model_file import save_model
@@ -152,13 +152,13 @@ def identify_bag(bag: Path, *, method: str = 'mga', criterion: str = 'simulation
                 settings=settings, refine=refine, offset=offset,
                 progress=None if quiet else _progress_printer(name, stderr))
     except (BagError, ConfigError, IdentificationError, ModelError, OutputError) as err:
-        print(f'{PROG}: error: {err}', file=stderr)
+        print(f'{PROG}: error: {one_line(str(err))}', file=stderr)
         return EXIT_BAD_INPUT
     chosen = _choose(results)
     try:
         _write_outputs(out, report_dir, results, data, validation, chosen)
     except OSError as err:
-        print(f'{PROG}: error: could not write outputs: {err}', file=stderr)
+        print(f'{PROG}: error: could not write outputs: {one_line(str(err))}', file=stderr)
         return EXIT_FAILURE
     _print_summary(stdout, results, data, validation, chosen if out else None, out, report_dir)
     return EXIT_OK

@@ -327,3 +327,14 @@ def test_reads_a_sqlite3_bag_without_message_definitions(tmp_path: Path) -> None
     with closing(sqlite3.connect(bag / 'bag.db3')) as db, db:
         assert db.execute('DELETE FROM message_definitions').rowcount == 2
     np.testing.assert_array_equal(read_identification_data(bag).y, y)
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_damaged_metadata_gives_one_line(tmp_path: Path, storage: str) -> None:
+    bag, _, _ = lockstep_bag(tmp_path / 'bag', storage)
+    meta = bag / 'metadata.yaml'
+    text = meta.read_text()
+    meta.write_text(text[:text.index('offered_qos_profiles') + 8])   # cut inside a key
+    with pytest.raises(BagError, match=r"cannot read bag.*YAML.*expected ':'\)$") as info:
+        read_identification_data(bag)
+    assert '\n' not in str(info.value) and '^' not in str(info.value)
