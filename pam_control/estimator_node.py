@@ -19,6 +19,7 @@ import math
 import sys
 from typing import Any, Sequence
 
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -280,6 +281,13 @@ class MrlsEstimatorNode(Node):
         """The estimator core (for tests and in-process tools)."""
         return self._estimator
 
+    def _continued(self, config: MrlsConfig) -> MrlsEstimator:
+        """A fresh recursion with ``config`` from the current estimate and covariance."""
+        model = self._estimator.model
+        # The core scales a start covariance by covariance_scale: undo it, C carries on as is.
+        covariance = np.asarray(model.covariance) / config.covariance_scale
+        return MrlsEstimator(dataclasses.replace(model, covariance=covariance), config)
+
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         result = refuse_invalid(MrlsConfig)(parameters)
         if not result.successful:
@@ -291,7 +299,7 @@ class MrlsEstimatorNode(Node):
         try:
             config = dataclasses.replace(self._config, **changes)
             # Restart from the current estimate (and its covariance) with the new settings.
-            estimator = MrlsEstimator(self._estimator.model, config)
+            estimator = self._continued(config)
         except (ValueError, TypeError) as err:
             return SetParametersResult(successful=False, reason=str(err))
         self._config, self._estimator = config, estimator
@@ -325,7 +333,7 @@ class MrlsEstimatorNode(Node):
         if sample.restarted:
             self.get_logger().warning(reason)
             # Keep the estimate and its covariance; forget the regressor and the pairing.
-            self._estimator = MrlsEstimator(self._estimator.model, self._config)
+            self._estimator = self._continued(self._config)
             self._pending, self._last_voltage, self._voltages_since_sample = None, None, 0
         if self._pending is not None:
             # Two samples with no voltage between them: joint_sim publishes none (lost, or not

@@ -295,9 +295,12 @@ def test_runtime_parameter_change(loop: Any) -> None:
 
     estimator, plant = loop({**START, 'forgetting': 'fixed', 'forgetting_factor': 0.99})
     plant.exchange(0.0, 1.0, 5.5)
-    core = estimator.estimator
+    covariance, theta = estimator.estimator.covariance, estimator.estimator.theta
     result = estimator.set_parameters([Parameter('forgetting_factor', value=0.97)])[0]
     assert result.successful, result.reason
+    # The recursion goes on from the same estimate and covariance (not rescaled, not reset).
+    np.testing.assert_allclose(estimator.estimator.covariance, covariance, rtol=1e-12)
+    np.testing.assert_array_equal(estimator.estimator.theta, theta)
     plant.exchange(0.0, 1.01, 5.5)
     assert labelled(plant.diagnostics[-1])['forgetting'] == pytest.approx(0.97)
     core = estimator.estimator
