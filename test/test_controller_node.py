@@ -396,3 +396,23 @@ def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) 
     assert updates > 10
     assert all(0.0 <= u <= 10.0 for u in side.commands)
     assert np.all(np.abs(np.array(angles[-100:]) - SET_POINT) <= 0.02 * SET_POINT), angles[-100:]
+
+
+def test_mvc_reports_its_fallback(loop: Any) -> None:
+    """law mvc: on a model whose B has its zero outside the unit circle (b2/b1 = 5, like the
+    identified PAM models) it does not cancel B, and controller_diagnostics says fallback = 1;
+    on a minimum-phase B it runs the paper's law (fallback = 0)."""
+    from pam_control.estimator_node import model_to_message
+
+    controller, side = loop({'law': 'mvc', 'model.a': [-0.9], 'model.b': [0.001, 0.005],
+                             'model.integrator': True})
+    side.set_point(SET_POINT)
+    for k, (b, fallback) in enumerate((((0.001, 0.005), 1.0), ((0.005, 0.001), 0.0))):
+        side.arx_params.publish(model_to_message(
+            ArxModel(a=(-0.9,), b=b, integrator=True), with_offset=False))
+        assert wait_for(lambda: controller._estimate is not None
+                        and controller._estimate.b == b, 5.0)
+        voltage = side.exchange(0.0, 7.0 + k * TS)
+        assert 0.0 <= voltage <= 10.0
+        assert side.diagnostics[-1]['fallback'] == fallback, (b, side.diagnostics[-1])
+        assert side.diagnostics[-1]['law'] == 0.0
