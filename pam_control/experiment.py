@@ -384,6 +384,9 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         if simulator.finished_future.done() and log:
             # the last messages may still be queued for the logger
             spinner.spin_until_future_complete(done, timeout_sec=5.0)
+        if record_bag:
+            # and for the recorder: a short drain so the bag ends with the last sample
+            spinner.spin_until_future_complete(Future(), timeout_sec=0.1)
         if not simulator.finished_future.done() or (log and not done.done()):
             reached = simulator.measurement.time
             raise ExperimentError(

@@ -27,6 +27,9 @@ from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config
 
 __all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']
 
+# At most this many late samples are published when the clock jumped (a paused run resuming).
+_CATCH_UP = 10
+
 
 @dataclass(frozen=True)
 class GeneratorConfig:
@@ -79,7 +82,8 @@ class TrajectoryGeneratorNode(Node):
                 sec=(i * ts_ns) // 1_000_000_000, nanosec=(i * ts_ns) % 1_000_000_000))
             for i in range(self.generator.preview_horizon + 1)])
         self._preview.header.frame_id = self.generator.frame_id
-        self._periods = 0
+        self._ts_ns = ts_ns
+        self._last_sample: int | None = None
         self._timer = self.create_timer(self.generator.sample_time, self._on_timer)
         self._open_loop_io()
         self.get_logger().info(
@@ -108,13 +112,20 @@ class TrajectoryGeneratorNode(Node):
                                  SENSOR_QOS)
 
     def _on_timer(self) -> None:
+        # Publish once for every sample k = round(now / Ts) since the last call, in order: a
+        # sim-time timer can fire with the clock not yet (or already twice) advanced, and each
+        # reference must still appear once, stamped on the sample grid.
         if self._shape.mode == 'prbs':
             return
-        stamp_ns = self.get_clock().now().nanoseconds
-        self.publish_reference(stamp_ns)
+        sample = round(self.get_clock().now().nanoseconds / self._ts_ns)
+        last = self._last_sample
+        first = sample if last is None or sample < last else max(last + 1, sample - _CATCH_UP)
+        for k in range(first, sample + 1):
+            self.publish_reference(k * self._ts_ns)
+        self._last_sample = sample
 
     def publish_reference(self, stamp_ns: int) -> None:
-        """Publish the reference at ``t0 = stamp_ns`` and (every n-th call) its preview."""
+        """Publish the reference at ``t0 = stamp_ns`` and, on every n-th sample, its preview."""
         t0 = stamp_ns / 1e9
         times = preview_times(t0, self.generator.sample_time, self.generator.preview_horizon)
         positions, velocities = self.trajectory.sample(times)
@@ -123,8 +134,7 @@ class TrajectoryGeneratorNode(Node):
         self._reference.position = [float(positions[0])]
         self._reference.velocity = [float(velocities[0])]
         self.reference_publisher.publish(self._reference)
-        self._periods += 1
-        if (self._periods - 1) % self.generator.preview_decimation:
+        if round(stamp_ns / self._ts_ns) % self.generator.preview_decimation:
             return
         self._preview.header.stamp = stamp
         for point, position, velocity in zip(self._preview.points, positions.tolist(),

@@ -48,8 +48,18 @@ def test_full_loop_tracks_and_same_seed_same_trajectory(tmp_path):
     from rosbags.highlevel import AnyReader
     with AnyReader([first.bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert counts['/joint_states'] >= 300 and counts['/valve_applied'] >= 300
-    assert counts['/reference'] >= 290 and counts['/arx_params'] >= 300
+        stamps = {}
+        for topic in ('/joint_states', '/reference'):
+            connections = [c for c in reader.connections if c.topic == topic]
+            stamps[topic] = [round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) / 0.01)
+                             for m in (reader.deserialize(raw, c.msgtype)
+                                       for c, _, raw in reader.messages(connections))]
+    assert counts['/valve_applied'] == 300 and counts['/arx_params'] == 301
+    assert stamps['/joint_states'] == list(range(301))
+    # one reference per sample, in order, stamped on the sample grid
+    references = stamps['/reference']
+    assert references == list(range(references[0], references[-1] + 1))
+    assert references[0] <= 1 and references[-1] >= 299
 
 
 def test_open_loop_prbs_run(tmp_path):

@@ -162,4 +162,4 @@ def test_preview_decimation_keeps_every_reference(ros_context, spin_nodes, wait_
         probe.publish_clock(k)
         assert wait_until(lambda: len(probe.references) >= k, timeout=5.0)
     assert wait_until(lambda: len(probe.previews) == 6)
-    assert [round(_stamp(p) / TS) for p in probe.previews] == [1, 6, 11, 16, 21, 26]
+    assert [round(_stamp(p) / TS) for p in probe.previews] == [5, 10, 15, 20, 25, 30]
