@@ -130,6 +130,16 @@ def test_params_file_loads_into_a_node(bags: dict[str, Path], tmp_path: Path) ->
             assert len(node.get_parameter('model.covariance').value) == 16
         finally:
             node.destroy_node()
+        # and into the project's estimator, which starts its recursion from it
+        from pam_control.estimator_node import MrlsEstimatorNode
+
+        estimator = MrlsEstimatorNode(context=context)
+        try:
+            start = estimator.estimator.model
+            assert start.a == pytest.approx(model.a) and start.b == pytest.approx(model.b)
+            assert start.delay == model.delay and start.sample_time == model.sample_time
+        finally:
+            estimator.destroy_node()
     finally:
         rclpy.shutdown(context=context)
 
