@@ -207,15 +207,15 @@ class MrlsEstimator:
     def update(self, y: float, u: float) -> bool:
         """Feed one sample; return True when the parameter estimate changed.
 
+        A NaN, infinite or absurd (``|value| >= 1e150``) sample is counted in
+        ``skipped_nonfinite``; estimation pauses until the regressor holds finite values again.
+
         Parameters
         ----------
         y : float
             Output at ``t_k`` [rad].
         u : float
             Valve voltage applied over ``[t_{k-1}, t_k)`` [V, absolute].
-
-        A NaN, infinite or absurd (``|value| >= 1e150``) sample is counted in
-        ``skipped_nonfinite``; estimation pauses until the regressor holds finite values again.
         """
         if not (abs(y) < MAX_ABS_SAMPLE and abs(u) < MAX_ABS_SAMPLE):
             self._skipped_nonfinite += 1
