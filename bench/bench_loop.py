@@ -86,6 +86,7 @@ def ros_loop(scenario, model, executor: str, full: bool) -> tuple[float, float]:
 
 
 def main() -> int:
+    """Run every case and print its figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=10.0, help='simulated seconds')
     parser.add_argument('--repeats', type=int, default=3)
