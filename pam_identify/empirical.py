@@ -47,7 +47,7 @@ def estimate_frequency_response(u: np.ndarray, y: np.ndarray, sample_time: float
         ``Ts`` [s].
     segment_length : int, optional
         Welch segment length; by default the largest power of two not above ``len(u) / 4``
-        (at least 16, at most 1024), i.e. about seven half-overlapping segments.
+        (at least 16, at most 1024), i.e. 7 to 15 half-overlapping segments.
 
     Notes
     -----

@@ -100,6 +100,18 @@ def test_rerun_replaces_the_report(bags: dict[str, Path], tmp_path: Path) -> Non
     assert [p.name for p in tmp_path.iterdir()] == ['report']
 
 
+def test_least_squares_is_optimal_for_prediction(bags: dict[str, Path],
+                                                 tmp_path: Path) -> None:
+    report = tmp_path / 'report'
+    assert cli.main([str(bags['train']), '--method', 'all', '--criterion', 'prediction',
+                     '--report-dir', str(report), *FAST_GA]) == 0
+    methods = json.loads((report / 'identification.json').read_text())['methods']
+    assert {m['criterion'] for m in methods.values()} == {'prediction'}
+    # least squares minimises exactly the one-step error over the same window, at every delay
+    for name in ('ga', 'mga'):
+        assert methods['ls']['mse'] <= methods[name]['mse'] * (1 + 1e-9)
+
+
 def test_progress_per_generation_on_stderr(bags: dict[str, Path],
                                            capsys: pytest.CaptureFixture) -> None:
     code = cli.main([str(bags['train']), '--method', 'mga', '--generations', '5',
