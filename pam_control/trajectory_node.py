@@ -127,14 +127,16 @@ class TrajectoryGeneratorNode(Node):
     def publish_reference(self, stamp_ns: int) -> None:
         """Publish the reference at ``t0 = stamp_ns`` and, on every n-th sample, its preview."""
         t0 = stamp_ns / 1e9
-        times = preview_times(t0, self.generator.sample_time, self.generator.preview_horizon)
-        positions, velocities = self.trajectory.sample(times)
+        with_preview = round(stamp_ns / self._ts_ns) % self.generator.preview_decimation == 0
+        horizon = self.generator.preview_horizon if with_preview else 0
+        positions, velocities = self.trajectory.sample(
+            preview_times(t0, self.generator.sample_time, horizon))
         stamp = Time(nanoseconds=stamp_ns).to_msg()
         self._reference.header.stamp = stamp
         self._reference.position = [float(positions[0])]
         self._reference.velocity = [float(velocities[0])]
         self.reference_publisher.publish(self._reference)
-        if round(stamp_ns / self._ts_ns) % self.generator.preview_decimation:
+        if not with_preview:
             return
         self._preview.header.stamp = stamp
         for point, position, velocity in zip(self._preview.points, positions.tolist(),
