@@ -59,6 +59,9 @@ class GaSettings:
     scaling: float = field(default=2.0, metadata=spec(
         '', 'linear fitness scaling: the best parent gets this multiple of the mean (MGA)',
         1.0, 100.0, exclusive_minimum=True))
+    improvement: float = field(default=1e-6, metadata=spec(
+        '', 'relative rise of the best fitness that counts as an improvement for Lt and Le',
+        0.0, 1.0))
     max_generations: int = field(default=1000, metadata=spec(
         'generations', 'hard cap on generations', 1, 1000000))
     max_evaluations: int = field(default=0, metadata=spec(
@@ -205,8 +208,9 @@ def run_simple_ga(objective: Objective, settings: GaSettings, delay: int | None 
         best_fitness = score.record(mse)
         if progress is not None:
             progress(generation, best_fitness)
-        stall = 0 if score.best_mse < best else stall + 1
-        best = min(best, score.best_mse)
+        improved = score.best_mse < best * (1.0 - settings.improvement)
+        stall = 0 if improved else stall + 1
+        best = score.best_mse if improved else best
         if stall >= settings.stall_generations or generation == settings.max_generations:
             break
         size = min(settings.population_size, score.remaining)

@@ -80,7 +80,10 @@ def run_mga(objective: Objective, settings: GaSettings, delay: int | None = None
     3. the population's fitness (only new chromosomes are scored; survivors keep theirs);
     4. elitism, and the G-bit improvement of the best chromosome: all its one-bit neighbours
        are scored as one batch and the best, if it improves, replaces it;
-    6–8. stall counters; ``Lt`` generations without improvement end the search;
+    6–8. stall counters (an improvement is a rise of the best fitness by more than the
+       relative ``improvement``, 1e-6, rather than the paper's exact comparison, so that
+       ever smaller gains of the G-bit steps do not postpone the end indefinitely);
+       ``Lt`` generations without improvement end the search;
     7. after ``Le`` generations without improvement the next population is the best ``q``
        of this one plus random chromosomes (extinction) instead of the offspring;
     5. otherwise the ``D`` fittest are the parents, the ``ρ`` best of them (the improved elite
@@ -109,12 +112,12 @@ def run_mga(objective: Objective, settings: GaSettings, delay: int | None = None
         best_fitness = score.record(mse)
         if progress is not None:
             progress(generation, best_fitness)
-        if mse[0] < best_before:  # step 6
+        if mse[0] < best_before * (1.0 - settings.improvement):  # step 6
             extinction_stall = termination_stall = 0
+            best_before = mse[0]
         else:
             extinction_stall += 1
             termination_stall += 1
-        best_before = min(best_before, mse[0])
         if (termination_stall >= settings.stall_generations  # step 8
                 or generation == settings.max_generations or score.remaining <= 0):
             break

@@ -223,8 +223,9 @@ class Objective:
         and (for the simulation criterion) in the initial outputs, so these follow from one
         linear least-squares fit over the window (variable projection, Golub & Pereyra 1973).
         Simulation: the regressors are the input filtered by ``1/A`` from rest, shifted by
-        ``1 + d + m``, the free responses and the step response; differences from a start at
-        ``k = order`` are themselves free responses, so the span is exact. Prediction: the
+        ``1 + d + m``, the impulse response of ``1/A`` shifted by ``0 .. order-1`` (whose span
+        is that of the free responses) and the response to ``c = 1``; differences from a start
+        at ``k = order`` are themselves free responses, so the span is exact. Prediction: the
         regressors of eq. 8 with ``A`` fixed.
 
         Parameters
@@ -257,26 +258,31 @@ class Objective:
             rows += order
             a_full = self._full_a(a)
             basis = np.zeros((p, rows, self.samples))
-            x = np.zeros((2, self.y.size))
+            gram = np.tile(np.eye(rows), (p, 1, 1))
+            x = np.zeros((3 if s.offset else 2, self.y.size))
             x[0] = self.u
-            x[1, order] = 1.0
+            x[1, order] = 1.0  # impulse: its shifts span the free responses
+            x[2:, order:] = 1.0  # the constant c acts from k = order on
+            window = np.arange(self.start, end)
+            lags = window[None, :] - 1 - np.arange(nb)[:, None]  # before the delay shift
+            shifts = window[None, :] - np.arange(order)[:, None]
             stable = _stable(a)
             with np.errstate(over='ignore', invalid='ignore'):
                 for i in np.flatnonzero(stable):
-                    filtered, impulse = signal.lfilter([1.0], a_full[i], x)
-                    for m in range(nb):
-                        lag = 1 + delay[i] + m
-                        basis[i, m] = filtered[self.start - lag:end - lag]
-                    for j in range(order):
-                        for k in range(j + 1):
-                            basis[i, nb + j] -= (a_full[i, order + k - j]
-                                                 * impulse[self.start - k:end - k])
+                    filtered = signal.lfilter([1.0], a_full[i], x)
+                    rows_i = basis[i]
+                    rows_i[:nb] = filtered[0, lags - delay[i]]
+                    rows_i[nb:nb + order] = filtered[1, shifts]
                     if s.offset:
-                        basis[i, -1] = np.cumsum(impulse)[self.start:]
-                stable &= np.all(np.isfinite(basis), axis=(1, 2))
+                        rows_i[-1] = filtered[2, self.start:]
+                    gram[i] = rows_i @ rows_i.T
+                stable &= np.all(np.isfinite(gram), axis=(1, 2))
             basis[~stable] = 0.0
+            gram[~stable] = np.eye(rows)
             target = np.broadcast_to(self.y[self.start:], (p, self.samples))
-        rss, coefficients = _least_squares(basis, target)
+            rss, coefficients = _least_squares(basis, target, gram)
+        if self.criterion == 'prediction':
+            rss, coefficients = _least_squares(basis, target)
         ok = stable & np.isfinite(rss) & np.all(np.isfinite(coefficients), axis=1)
         theta = np.concatenate((a, coefficients[:, :nb]), axis=1)
         if s.offset:
@@ -339,7 +345,8 @@ class Objective:
         return self.y[self.start:] - self.outputs(theta, delay)[self.start:]
 
 
-def _least_squares(basis: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _least_squares(basis: np.ndarray, target: np.ndarray, gram: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Batched linear least squares ``target[p] ≈ coefficients[p] @ basis[p]``.
 
     ``basis`` (P, f, M), ``target`` (P, M). Normal equations on norm-equilibrated rows with
@@ -349,9 +356,10 @@ def _least_squares(basis: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, n
     coefficients (P, f).
     """
     p, f, _ = basis.shape
-    gram = np.empty((p, f, f))
-    for i in range(p):  # small BLAS products on contiguous rows beat one batched product
-        gram[i] = basis[i] @ basis[i].T
+    if gram is None:  # (P, f, f) Gram matrices, when the caller has not formed them
+        gram = np.empty((p, f, f))
+        for i in range(p):  # small BLAS products on contiguous rows beat one batched one
+            gram[i] = basis[i] @ basis[i].T
     diagonal = np.einsum('pff->pf', gram)
     positive = diagonal > 0
     scale = np.where(positive, 1.0 / np.sqrt(np.where(positive, diagonal, 1.0)), 0.0)
