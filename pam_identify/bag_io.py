@@ -358,7 +358,8 @@ def read_identification_data(path: Path | str, *, input_topic: str = 'valve_comm
     ------
     BagError
         Everything :func:`read_series` raises, plus: timestamps going backwards or repeating,
-        non-uniform sampling, too few samples, NaN or infinite values.
+        input and output times on different clocks, non-uniform sampling, too few samples,
+        NaN or infinite values.
     """
     path = Path(path)
     out, inp = read_series(path, output_topic, input_topic, joint)
@@ -367,6 +368,12 @@ def read_identification_data(path: Path | str, *, input_topic: str = 'valve_comm
     if out.values.size < 2:
         raise BagError(path, f'too few samples: {out.values.size} on {out.topic}, '
                              f'need at least {min_samples}')
+    if inp.time_ns[0] > out.time_ns[-1] or inp.time_ns[-1] < out.time_ns[0]:
+        raise BagError(path, f'the log times of {inp.topic} ({inp.time_ns[0] * 1e-9:.3f}..'
+                             f'{inp.time_ns[-1] * 1e-9:.3f} s) and the {out.time_source} of '
+                             f'{out.topic} ({out.time_ns[0] * 1e-9:.3f}..'
+                             f'{out.time_ns[-1] * 1e-9:.3f} s) do not overlap: two clocks? '
+                             '(record a lockstep run with use_sim_time: true)')
     sample_ns = int(round(float(np.median(np.diff(out.time_ns)))))
     k0, u_volts = zoh_align(out.time_ns, inp.time_ns, inp.values, sample_ns)
     y = out.values[k0:]

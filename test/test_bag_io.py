@@ -234,6 +234,14 @@ def _backwards(path: Path, storage: str) -> Path:
                      in_times_ns=t, voltages=np.full(BAD_BAG_SAMPLES, 5.0), stamps_ns=stamps)
 
 
+def _two_clocks(path: Path, storage: str) -> Path:
+    # header stamps on simulated time, log times on the wall clock of an unsynchronised recorder
+    t = 10_000_000 * np.arange(BAD_BAG_SAMPLES)
+    return write_bag(path, storage, out_times_ns=t + 1_700_000_000 * NS,
+                     positions=np.zeros(BAD_BAG_SAMPLES), in_times_ns=t + 1_700_000_000 * NS,
+                     voltages=np.full(BAD_BAG_SAMPLES, 5.0), stamps_ns=t)
+
+
 BAD_BAGS: dict[str, tuple[BadBag, str]] = {
     'missing path': (lambda p, s: p / 'nowhere', 'no such file'),
     'not a bag': (_not_a_bag, 'not a rosbag2 bag'),
@@ -246,6 +254,7 @@ BAD_BAGS: dict[str, tuple[BadBag, str]] = {
     'NaN position': (_nan_position, r'non-finite position .* t = 0.200 s'),
     'NaN voltage': (_nan_voltage, r'non-finite voltage .* sample 30'),
     'backwards': (_backwards, r'go backwards at message 25'),
+    'two clocks': (_two_clocks, r'do not overlap: two clocks\?'),
 }
 
 
