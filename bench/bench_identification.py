@@ -1,4 +1,5 @@
-"""Wall time and accuracy of the MGA, the simple GA and scipy's differential evolution.
+"""
+Wall time and accuracy of the MGA, the simple GA and scipy's differential evolution.
 
 The data: 20 s at 100 Hz (2000 samples) of a PRBS (50 ms bits) through the paper's LMS model
 with a delay of 1 sample, white output noise of 5 % of the signal's std. Every method scores
@@ -33,7 +34,7 @@ TRUTH = ArxModel(a=(-1.9115, 0.91264), b=(-0.002212, 0.05933), delay=1)
 
 
 def prbs(samples: int, bit_samples: int = 5, seed: int = 0, register: int = 9) -> np.ndarray:
-    """A ±1 maximum-length PRBS (x^9 + x^5 + 1), each bit held ``bit_samples`` samples."""
+    """Make a ±1 maximum-length PRBS (x^9 + x^5 + 1), each bit ``bit_samples`` long."""
     state = int(np.random.default_rng(seed).integers(1, 2 ** register))
     bits = []
     while len(bits) * bit_samples < samples:
@@ -61,7 +62,8 @@ def optimum(objective: Objective) -> float:
 
 
 def run_de(objective: Objective, seed: int, space: str) -> tuple[float, int, float]:
-    """Differential evolution on the same objective: (MSE, evaluations, seconds).
+    """
+    Differential evolution on the same objective: (MSE, evaluations, seconds).
 
     ``space='poles'``: two real poles and the delay, ``B`` solved (the MGA's search space);
     ``space='literal'``: ``a1, a2, b1, b2`` over [-2, 2] and the delay (the paper's).

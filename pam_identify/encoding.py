@@ -1,4 +1,5 @@
-"""Binary (plain or Gray) genes and the two chromosome layouts: literal and poles.
+"""
+Binary (plain or Gray) genes and the two chromosome layouts: literal and poles.
 
 A chromosome is a row of bits; a gene is a slice of it holding one bounded parameter
 (paper §2.2, step 1, eq. 4: per-parameter bounds and bit counts), plus an optional 3-bit delay
@@ -37,8 +38,12 @@ ENCODINGS = ('poles', 'literal')
 
 @dataclass(frozen=True)
 class Gene:
-    """One parameter's slice of the chromosome: ``bits`` bits mapped linearly onto
-    ``[low, high]`` (``2**bits`` levels, the resolution ``(high - low) / (2**bits - 1)``)."""
+    """
+    One parameter's slice of the chromosome.
+
+    ``bits`` bits map linearly onto ``[low, high]`` (``2**bits`` levels, the resolution
+    ``(high - low) / (2**bits - 1)``).
+    """
 
     name: str
     low: float
@@ -48,7 +53,8 @@ class Gene:
 
 @dataclass(frozen=True)
 class Decoded:
-    """Candidates decoded from a population.
+    """
+    Candidates decoded from a population.
 
     ``theta`` holds complete parameter vectors for the literal encoding; for the pole
     encoding it is None and ``a`` (with the delay) defines the candidates, ``B`` left to solve.
@@ -69,7 +75,8 @@ def bits_to_integers(bits: np.ndarray, gray: bool) -> np.ndarray:
 
 
 class Encoding:
-    """A chromosome layout: genes, then (unless the delay is fixed) a delay gene.
+    """
+    A chromosome layout: genes, then (unless the delay is fixed) a delay gene.
 
     Parameters
     ----------
@@ -87,6 +94,7 @@ class Encoding:
         Gray-code the genes (neighbouring values differ in one bit).
     literal_bound : float
         Bound ``η`` of every literal gene, ``|w| <= η`` (eq. 4; paper: 2).
+
     """
 
     def __init__(self, structure: ModelStructure, kind: str = 'poles', bits: int = 12,
@@ -122,11 +130,11 @@ class Encoding:
 
     @property
     def parameter_genes(self) -> list[int]:
-        """Indices of the genes that hold parameters (all but the delay gene)."""
+        """Return the indices of the genes that hold parameters (all but the delay gene)."""
         return [i for i, gene in enumerate(self.genes) if gene.name != 'delay']
 
     def values(self, population: np.ndarray) -> np.ndarray:
-        """Decoded gene values, shape (P, number of genes)."""
+        """Decode the gene values, shape (P, number of genes)."""
         columns = []
         for gene, part in zip(self.genes, self.slices):
             levels = bits_to_integers(population[:, part], self.gray and gene.bits > 1)

@@ -19,7 +19,8 @@ Progress = Callable[[int, float], None]
 
 @dataclass(frozen=True)
 class GaSettings:
-    """Settings of the simple GA and of the MGA (paper §2.2; defaults are the paper's §3).
+    """
+    Settings of the simple GA and of the MGA (paper §2.2; defaults are the paper's §3).
 
     The random seed is the ``seed`` argument of :func:`pam_identify.identification.identify`.
     """
@@ -80,7 +81,7 @@ class GaSettings:
                               f'got {self.survivors}')
 
     def make_encoding(self, objective: Objective, delay: int | None) -> Encoding:
-        """The chromosome layout these settings describe, for ``objective``'s structure."""
+        """Build the chromosome layout these settings describe, for ``objective``."""
         return Encoding(objective.structure, kind=self.encoding, bits=self.bits,
                         delay_bits=self.delay_bits, delay=delay, gray=self.gray,
                         literal_bound=self.literal_bound)
@@ -88,7 +89,8 @@ class GaSettings:
 
 @dataclass
 class GaOutcome:
-    """Result of one GA or MGA run (before any refinement).
+    """
+    Result of one GA or MGA run (before any refinement).
 
     ``history`` holds per generation ``'best_fitness'`` (best so far), ``'mean_fitness'``
     (of the generation's population), ``'best_parameters'`` (g, n_theta), ``'best_delay'``
@@ -124,7 +126,7 @@ class Scorer:
 
     @property
     def remaining(self) -> int:
-        """Evaluations left under the cap (a large number without a cap)."""
+        """Count the evaluations left under the cap (a large number without a cap)."""
         if not self.max_evaluations:
             return 2 ** 62
         return self.max_evaluations - self.evaluations
@@ -155,7 +157,7 @@ class Scorer:
         return best_fitness
 
     def outcome(self) -> GaOutcome:
-        """The best candidate and the history."""
+        """Return the best candidate and the history."""
         history = {
             'best_fitness': np.array(self._best),
             'mean_fitness': np.array(self._mean),
@@ -170,7 +172,7 @@ class Scorer:
 
 
 def roulette(fitness: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices drawn with probability ``F_j / Σ F`` (uniform when every fitness is 0)."""
+    """Draw indices with probability ``F_j / Σ F`` (uniform when every fitness is 0)."""
     total = float(np.sum(fitness))
     if not np.isfinite(total) or total <= 0:
         return rng.integers(0, fitness.size, count)
@@ -179,7 +181,8 @@ def roulette(fitness: np.ndarray, count: int, rng: np.random.Generator) -> np.nd
 
 def run_simple_ga(objective: Objective, settings: GaSettings, delay: int | None = None,
                   seed: int = 0, progress: Progress | None = None) -> GaOutcome:
-    """The simple GA: roulette selection on ``F = 1/MSE``, one-point crossover, bit mutation.
+    """
+    Run the simple GA: roulette on ``F = 1/MSE``, one-point crossover, bit mutation.
 
     Generational replacement without elitism; the best chromosome ever scored is the result.
     Stops after ``stall_generations`` without improvement, or at a cap.
@@ -196,6 +199,7 @@ def run_simple_ga(objective: Objective, settings: GaSettings, delay: int | None 
         Seed of the random generator.
     progress : callable, optional
         Called as ``progress(generation, best_fitness)`` after every generation.
+
     """
     rng = np.random.default_rng(seed)
     encoding = settings.make_encoding(objective, delay)

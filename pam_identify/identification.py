@@ -25,7 +25,8 @@ MAX_ORDER = 10  # largest na or nb accepted
 
 @dataclass
 class IdentificationResult:
-    """What one identification method found.
+    """
+    What one identification method found.
 
     Attributes
     ----------
@@ -58,6 +59,7 @@ class IdentificationResult:
         ``'evaluations'``, ``'seconds'``, ``'delay_before'``, ``'delay_after'``.
     samples : int
         Samples in the error window.
+
     """
 
     method: str
@@ -105,8 +107,11 @@ def _check_data(u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def refine_output_error(objective: Objective, theta: np.ndarray, delay: int,
                         delays: list[int]) -> tuple[np.ndarray, int, dict]:
-    """Local refinement: ``scipy.optimize.least_squares`` on the errors of ``objective`` from
-    ``theta``, at each delay of ``delays``; the smallest MSE wins (never worse than the start).
+    """
+    Refine locally: ``scipy.optimize.least_squares`` on the errors of ``objective``.
+
+    Starts from ``theta`` at each delay of ``delays``; the smallest MSE wins (never worse
+    than the start).
 
     Returns the parameters, the delay and the ``refinement`` record.
     """
@@ -139,7 +144,8 @@ def identify(method: str, u: np.ndarray, y: np.ndarray, *, na: int = 2, nb: int 
              settings: GaSettings | None = None, refine: bool = True,
              progress: Callable[[int, float], None] | None = None,
              offset: bool | None = None) -> IdentificationResult:
-    """Identify an ARX model (eq. 5/8) of ``y`` driven by ``u``.
+    """
+    Identify an ARX model (eq. 5/8) of ``y`` driven by ``u``.
 
     Parameters
     ----------
@@ -178,6 +184,7 @@ def identify(method: str, u: np.ndarray, y: np.ndarray, *, na: int = 2, nb: int 
     ------
     IdentificationError
         Bad shapes, NaN or infinite samples, a constant input, too few samples, bad options.
+
     """
     started = time.perf_counter()
     if method not in METHODS:

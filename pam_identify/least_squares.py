@@ -14,7 +14,8 @@ __all__ = ['LeastSquaresFit', 'regression', 'fit_least_squares', 'fit_least_squa
 
 @dataclass(frozen=True)
 class LeastSquaresFit:
-    """One least-squares fit.
+    """
+    One least-squares fit.
 
     Attributes
     ----------
@@ -26,6 +27,7 @@ class LeastSquaresFit:
         ``RSS`` over the regression window.
     samples : int
         ``M``, rows of the regression.
+
     """
 
     model: ArxModel
@@ -36,7 +38,8 @@ class LeastSquaresFit:
 
 def regression(u: np.ndarray, y: np.ndarray, structure: ModelStructure, delay: int,
                start: int) -> tuple[np.ndarray, np.ndarray]:
-    """Regressor matrix ``Φ`` and target of eq. 8 for ``k = start .. N-1``.
+    """
+    Regressor matrix ``Φ`` and target of eq. 8 for ``k = start .. N-1``.
 
     Rows are ``[-w(k-1) .. -w(k-na), u(k-d-1) .. u(k-d-nb), (1)]`` with target ``w(k)``, where
     ``w = y``, or ``w = Δy = y(k) - y(k-1)`` for the integrator form.
@@ -58,7 +61,8 @@ def _window_start(structure: ModelStructure, max_delay: int) -> int:
 
 def fit_least_squares(u: np.ndarray, y: np.ndarray, structure: ModelStructure, delay: int,
                       max_delay: int = MAX_DELAY) -> LeastSquaresFit:
-    """Minimise the equation error ``Σ (w(k) - φ(k)ᵀθ)²`` (eq. 8) for a known delay.
+    """
+    Minimise the equation error ``Σ (w(k) - φ(k)ᵀθ)²`` (eq. 8) for a known delay.
 
     Parameters
     ----------
@@ -82,6 +86,7 @@ def fit_least_squares(u: np.ndarray, y: np.ndarray, structure: ModelStructure, d
     Under white *output* noise the regressors ``y(k-i)`` are correlated with the equation
     error, so this estimate is biased (consistent only for equation noise); the output-error
     methods (GA, MGA) exist for that case.
+
     """
     if not 0 <= delay <= max_delay:
         raise IdentificationError(f'delay must lie in 0..{max_delay}, got {delay}')

@@ -1,4 +1,5 @@
-"""The paper's modified genetic algorithm (MGA, §2.2) after Yao & Sethares (1994).
+"""
+The paper's modified genetic algorithm (MGA, §2.2) after Yao & Sethares (1994).
 
 Strategies on top of a binary GA: elitism, the G-bit improvement of the best chromosome,
 roulette reproduction with linear fitness scaling among the ``D`` best, survival of the
@@ -18,7 +19,8 @@ __all__ = ['run_mga', 'linear_scaling', 'g_bit_neighbours', 'gene_crossover']
 
 
 def linear_scaling(fitness: np.ndarray, multiple: float = 2.0) -> np.ndarray:
-    """Goldberg's linear fitness scaling ``f' = α f + β``.
+    """
+    Goldberg's linear fitness scaling ``f' = α f + β``.
 
     The mean is kept, the best gets ``multiple`` (> 1) times the mean; where that would make
     the worst negative, the worst is mapped to 0 instead (Goldberg 1989, ch. 3).
@@ -45,8 +47,12 @@ def g_bit_neighbours(chromosome: np.ndarray) -> np.ndarray:
 
 def gene_crossover(first: np.ndarray, second: np.ndarray, encoding: Encoding, rate: float,
                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Crossover at parameter level: each gene of each pair crosses with probability ``rate``
-    at a random point inside the gene (a point of 0 swaps the whole gene)."""
+    """
+    Cross pairs at parameter level.
+
+    Each gene of each pair crosses with probability ``rate`` at a random point inside the
+    gene (a point of 0 swaps the whole gene).
+    """
     swap = np.zeros(first.shape, dtype=bool)
     for part in encoding.slices:
         length = part.stop - part.start
@@ -58,7 +64,8 @@ def gene_crossover(first: np.ndarray, second: np.ndarray, encoding: Encoding, ra
 
 def run_mga(objective: Objective, settings: GaSettings, delay: int | None = None,
             seed: int = 0, progress: Progress | None = None) -> GaOutcome:
-    """Search the ARX parameters (and the delay) maximising ``F = 1/MSE`` with the MGA.
+    """
+    Search the ARX parameters (and the delay) maximising ``F = 1/MSE`` with the MGA.
 
     Parameters
     ----------
@@ -90,6 +97,7 @@ def run_mga(objective: Objective, settings: GaSettings, delay: int | None = None
        first) survive, and ``N - ρ`` children come from pairs drawn by roulette on the linearly
        scaled fitness of the parents, crossed at parameter level (rate ``Pc``) and mutated
        bit by bit (rate ``Pm``).
+
     """
     rng = np.random.default_rng(seed)
     encoding = settings.make_encoding(objective, delay)

@@ -22,7 +22,8 @@ class IdentificationError(ValueError):
 
 @dataclass(frozen=True)
 class ModelStructure:
-    """The structure searched for: orders, integrator form, offset term, sample time.
+    """
+    The structure searched for: orders, integrator form, offset term, sample time.
 
     Attributes
     ----------
@@ -34,6 +35,7 @@ class ModelStructure:
         Estimate the constant ``c`` (otherwise ``c = 0``).
     sample_time : float
         Sample period of the data [s].
+
     """
 
     na: int = 2
@@ -58,7 +60,7 @@ class ModelStructure:
         return names + ['c'] if self.offset else names
 
     def model(self, theta: np.ndarray, delay: int) -> ArxModel:
-        """The :class:`ArxModel` of a parameter vector ``[a..., b..., (c)]``."""
+        """Build the :class:`ArxModel` of a parameter vector ``[a..., b..., (c)]``."""
         theta = np.asarray(theta, dtype=float)
         return ArxModel(a=tuple(theta[:self.na]), b=tuple(theta[self.na:self.na + self.nb]),
                         delay=int(delay), integrator=self.integrator,
@@ -67,7 +69,8 @@ class ModelStructure:
 
 
 def fitness_from_mse(mse: np.ndarray) -> np.ndarray:
-    """``F = 1 / MSE`` (eqs. 3, 6); 0 where the MSE is not finite (unstable candidate).
+    """
+    ``F = 1 / MSE`` (eqs. 3, 6); 0 where the MSE is not finite (unstable candidate).
 
     An MSE below 1e-200 counts as 1e-200, so that sums of fitness stay finite.
     """
@@ -92,7 +95,8 @@ def _stable(a: np.ndarray) -> np.ndarray:
 
 
 class Objective:
-    """Mean squared error of many candidate models on one data set.
+    """
+    Mean squared error of many candidate models on one data set.
 
     Parameters
     ----------
@@ -120,6 +124,7 @@ class Objective:
     Starting the simulation from the *measured* first outputs instead would inject the
     output noise into the initial state; on the paper's slow model (poles 0.98, 0.93) that
     transient alone costs several σ² of MSE.
+
     """
 
     def __init__(self, u: np.ndarray, y: np.ndarray, structure: ModelStructure,
@@ -162,7 +167,8 @@ class Objective:
         return forcing
 
     def _basis(self, a_full: np.ndarray, forcing: np.ndarray) -> np.ndarray:
-        """Responses of one candidate over ``k = order .. N-1`` whose combination is ``ŷ``.
+        """
+        Responses of one candidate over ``k = order .. N-1`` whose combination is ``ŷ``.
 
         Rows: the response to ``forcing`` from rest, the free responses to each initial
         output ``ŷ(i)``, ``i < order`` (combinations of the shifted impulse response ``h`` of
@@ -194,8 +200,12 @@ class Objective:
 
     def _fit(self, a: np.ndarray, b: np.ndarray, delay: np.ndarray,
              offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Simulation residual sums (P,) (``inf`` if unstable) and the best initial outputs
-        (P, order) of complete candidates."""
+        """
+        Score complete candidates on the simulation criterion.
+
+        Returns the residual sums (P,), ``inf`` if unstable, and the best initial outputs
+        (P, order).
+        """
         s = self.structure
         p, order = a.shape[0], s.order
         a_full = self._full_a(a)
@@ -216,8 +226,8 @@ class Objective:
 
     def mse_given_poles(self, a: np.ndarray, delay: np.ndarray | int
                         ) -> tuple[np.ndarray, np.ndarray]:
-        """MSE of the best ``B`` (and ``c``) for each ``A`` and delay: ``B`` is solved, not
-        searched.
+        """
+        Score poles: the MSE of the best ``B`` (and ``c``) for each ``A`` and delay.
 
         For a given ``A`` and delay, the model output is linear in ``b_1 .. b_nb``, in ``c``
         and (for the simulation criterion) in the initial outputs, so these follow from one
@@ -241,6 +251,7 @@ class Objective:
             Shape (P,), ``inf`` for unstable or degenerate candidates.
         theta : numpy.ndarray
             The parameter vectors ``[a..., b..., (c)]``, shape (P, n_theta).
+
         """
         s = self.structure
         a, _, delay = self._check(a, np.zeros((np.atleast_2d(a).shape[0], 1)), delay)
@@ -316,8 +327,12 @@ class Objective:
         return forcing - self._full_a(a)[:, 1:] @ self._y_lag[1:]
 
     def initial_outputs(self, theta: np.ndarray, delay: int) -> np.ndarray:
-        """The ``y_initial`` (order,) that :meth:`ArxModel.simulate` needs to reproduce
-        this objective's simulation of one candidate (the measured ones for prediction)."""
+        """
+        Return the ``y_initial`` (order,) that reproduces this objective's simulation.
+
+        With it :meth:`ArxModel.simulate` gives the model output this objective scores for
+        one candidate (for the prediction criterion: the measured first outputs).
+        """
         theta, a, b, delay_array, offset = self._split(theta, delay)
         order = self.structure.order
         if self.criterion == 'prediction':
@@ -342,12 +357,27 @@ class Objective:
     def residuals(self, theta: np.ndarray, delay: int) -> np.ndarray:
         """Output errors ``y - ŷ`` over the window for one parameter vector (for refinement)."""
         self.evaluations += 1
-        return self.y[self.start:] - self.outputs(theta, delay)[self.start:]
+        theta, a, b, delay_array, offset = self._split(theta, delay)
+        measured = self.y[self.start:]
+        if self.criterion == 'prediction':
+            return measured - self._predictions(a, b, delay_array, offset)[0, self.start:]
+        if not (_stable(a)[0] and np.all(np.isfinite(theta))):
+            return np.full(self.samples, np.nan)
+        with np.errstate(over='ignore', invalid='ignore'):
+            basis = self._basis(self._full_a(a)[0], self._forcing(b, delay_array)[0])
+            window = basis[:, self.start - self.structure.order:]
+            target = measured - window[0]
+            if self.structure.offset:
+                target = target - offset[0] * window[-1]
+            free = window[None, 1:1 + self.structure.order]
+            _, initial = _least_squares(free, target[None, :])
+            return target - initial[0] @ free[0]
 
 
 def _least_squares(basis: np.ndarray, target: np.ndarray, gram: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Batched linear least squares ``target[p] ≈ coefficients[p] @ basis[p]``.
+    """
+    Batched linear least squares ``target[p] ≈ coefficients[p] @ basis[p]``.
 
     ``basis`` (P, f, M), ``target`` (P, M). Normal equations on norm-equilibrated rows with
     one step of iterative refinement, so the residual stays accurate for the nearly

@@ -14,7 +14,7 @@ DISTINCT_B1 = ArxModel(a=(-1.6, 0.63), b=(0.05, 0.03), delay=3)
 
 def prbs(samples: int, bit_samples: int = 5, amplitude: float = 1.0, seed: int = 0,
          register: int = 9) -> np.ndarray:
-    """A maximum-length PRBS (x^9 + x^5 + 1) of ±``amplitude``, each bit held ``bit_samples``."""
+    """Make a maximum-length PRBS (x^9 + x^5 + 1) of ±``amplitude``, bits ``bit_samples`` long."""
     state = np.random.default_rng(seed).integers(1, 2 ** register)
     bits = []
     while len(bits) * bit_samples < samples:
@@ -26,8 +26,11 @@ def prbs(samples: int, bit_samples: int = 5, amplitude: float = 1.0, seed: int =
 
 def noisy_data(model: ArxModel, seed: int, samples: int = 2000, noise_ratio: float = 0.05
                ) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(u, y, σ)``: PRBS input, the model's output plus white noise of std ``noise_ratio``
-    times the noise-free output's."""
+    """
+    Make ``(u, y, σ)``: a PRBS input and the model's output plus white noise.
+
+    The noise std is ``noise_ratio`` times that of the noise-free output.
+    """
     u = prbs(samples, seed=seed)
     clean = model.simulate(u)
     sigma = noise_ratio * float(np.std(clean))

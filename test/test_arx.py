@@ -10,8 +10,11 @@ from pam_identify.arx import ArxModel, ModelError
 
 def difference_equation(model: ArxModel, u: np.ndarray, y_initial: np.ndarray | None = None
                         ) -> np.ndarray:
-    """``w(k) = -Σ a_i w(k-i) + Σ b_j u(k-d-j) + c`` by a plain loop (``w = Δy`` when
-    integrating), the model starting at rest unless ``y_initial`` is given."""
+    """
+    Run ``w(k) = -Σ a_i w(k-i) + Σ b_j u(k-d-j) + c`` as a plain loop.
+
+    ``w = Δy`` when integrating; the model starts at rest unless ``y_initial`` is given.
+    """
     n = len(u)
     y = np.zeros(n)
     order = model.na + (1 if model.integrator else 0)

@@ -1,4 +1,5 @@
-"""The MGA (§2.2) on synthetic data: delay, output-error optimum, against the GA and LS.
+"""
+The MGA (§2.2) on synthetic data: delay, output-error optimum, against the GA and LS.
 
 Issue 3, "Show it": the paper's LMS model (b1 ≈ 0, delay 1) and a model whose b1 is not
 negligible, 2000 PRBS samples, white output noise of 5 % of the signal's std. The optimum is
@@ -27,7 +28,7 @@ TRUTHS = {'paper_lms': PAPER_LMS, 'distinct_b1': DISTINCT_B1}
 
 
 def output_error_optimum(objective: Objective, truth: ArxModel) -> tuple[np.ndarray, float]:
-    """The local optimum of the free-run error next to the truth, at the true delay."""
+    """Find the local optimum of the free-run error next to the truth, at its delay."""
     theta = truth.parameter_vector(with_offset=objective.structure.offset)
     solution = optimize.least_squares(lambda x: objective.residuals(x, truth.delay), theta,
                                       x_scale='jac')
