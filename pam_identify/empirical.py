@@ -46,8 +46,9 @@ def estimate_frequency_response(u: np.ndarray, y: np.ndarray, sample_time: float
     sample_time : float
         ``Ts`` [s].
     segment_length : int, optional
-        Welch segment length; by default the largest power of two not above ``len(u) / 4``
-        (at least 16, at most 1024), i.e. 7 to 15 half-overlapping segments.
+        Welch segment length; by default the largest power of two not above ``len(u) / 3``
+        (at least 16, at most 1024), i.e. 5 to 11 half-overlapping segments (at 100 Hz, 20 s
+        of data resolve 0.2 Hz, where an integrating joint still has its gain).
 
     Notes
     -----
@@ -62,7 +63,7 @@ def estimate_frequency_response(u: np.ndarray, y: np.ndarray, sample_time: float
     if u.shape != y.shape or u.ndim != 1:
         raise ValueError(f'u and y must be 1-D of the same length, got {u.shape} and {y.shape}')
     if segment_length is None:
-        segment_length = int(min(1024, max(16, 2 ** int(np.floor(np.log2(max(u.size, 4) / 4))))))
+        segment_length = int(min(1024, max(16, 2 ** int(np.floor(np.log2(max(u.size, 3) / 3))))))
     segment_length = min(segment_length, u.size)
     fs = 1.0 / sample_time
     options = {'fs': fs, 'nperseg': segment_length, 'detrend': 'linear'}

@@ -37,6 +37,9 @@ __all__ = ['fit_percent', 'simulate_model', 'summarize', 'markdown_table', 'writ
 DEG_PER_RAD = math.degrees(1.0)
 COLOURS = {'ls': 'tab:orange', 'ga': 'tab:green', 'mga': 'tab:blue'}
 LABELS = {'ls': 'LS', 'ga': 'GA', 'mga': 'MGA'}
+# GA and MGA often end on the same model: the GA dashed on top keeps both visible
+STYLES = {'ls': {'ls': '-', 'zorder': 2}, 'ga': {'ls': '--', 'zorder': 4},
+          'mga': {'ls': '-', 'zorder': 3}}
 REPORT_FILES = ('identification.json', 'identification.md', 'data.png', 'convergence.png',
                 'outputs.png', 'frequency_response.png', 'residuals.png')
 ALL_REPORT_FILES = REPORT_FILES + ('validation.png',)  # the last only with a validation bag
@@ -306,6 +309,7 @@ def plot_outputs(path: Path, results: Mapping[str, Any], data: IdentificationDat
     for method, result in results.items():
         y_sim = simulate_model(result.model, data)
         axis.plot(data.time, y_sim * DEG_PER_RAD, color=COLOURS.get(method), lw=1.0,
+                  **STYLES.get(method, {}),
                   label=f'{LABELS.get(method, method)}: fit {fit_percent(data.y, y_sim):.1f} %')
     axis.set_xlabel('time [s]')
     axis.set_ylabel('joint angle [deg]')
@@ -340,10 +344,11 @@ def plot_frequency_response(path: Path, results: Mapping[str, Any],
     for method, result in results.items():
         response = result.model.frequency_response(frequencies)
         colour = COLOURS.get(method)
+        style = STYLES.get(method, {})
         magnitude.semilogx(frequencies, 20 * np.log10(np.abs(response) * DEG_PER_RAD),
-                           color=colour, lw=1.4, label=LABELS.get(method, method))
+                           color=colour, lw=1.4, label=LABELS.get(method, method), **style)
         phase.semilogx(frequencies, np.degrees(np.unwrap(np.angle(response))), color=colour,
-                       lw=1.4)
+                       lw=1.4, **style)
     magnitude.set_ylabel('magnitude [dB re 1 deg/V]')
     magnitude.set_title('Frequency response joint angle / valve voltage (paper Fig. 6), '
                         f'Welch segments of {empirical.segment_length} samples')
