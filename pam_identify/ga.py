@@ -107,7 +107,13 @@ class GaOutcome:
 
 
 class Scorer:
-    """Decodes and scores populations on an objective, keeps the best so far and the history."""
+    """
+    Decode and score populations on an objective; keep the best so far and the history.
+
+    A chromosome scored once is not scored again (its MSE is remembered), so
+    ``evaluations`` counts distinct chromosomes: survivors, unchanged children and the
+    one-bit neighbours of an elite that did not move cost nothing.
+    """
 
     def __init__(self, objective: Objective, encoding: Encoding,
                  max_evaluations: int = 0) -> None:
@@ -122,6 +128,7 @@ class Scorer:
         self._mean: list[float] = []
         self._parameters: list[np.ndarray] = []
         self._delays: list[int] = []
+        self._known: dict[bytes, float] = {}
         self.started = time.perf_counter()
 
     @property
@@ -132,20 +139,28 @@ class Scorer:
         return self.max_evaluations - self.evaluations
 
     def __call__(self, population: np.ndarray) -> np.ndarray:
-        """MSE of every chromosome (P, n_bits); remembers the best candidate seen."""
-        decoded = self.encoding.decode(population)
-        if decoded.theta is None:
-            mse, theta = self.objective.mse_given_poles(decoded.a, decoded.delay)
-        else:
-            theta = decoded.theta
-            mse = self.objective.mse(theta, decoded.delay)
-        self.evaluations += population.shape[0]
-        best = int(np.argmin(mse))
-        if mse[best] < self.best_mse:
-            self.best_mse = float(mse[best])
-            self.best_theta = theta[best].copy()
-            self.best_delay = int(decoded.delay[best])
-        return mse
+        """Return the MSE of every chromosome (P, n_bits); remember the best candidate seen."""
+        keys = [row.tobytes() for row in np.packbits(population, axis=1)]
+        first: dict[bytes, int] = {}
+        for i, key in enumerate(keys):
+            if key not in self._known and key not in first:
+                first[key] = i
+        if first:
+            rows = np.fromiter(first.values(), dtype=int, count=len(first))
+            decoded = self.encoding.decode(population[rows])
+            if decoded.theta is None:
+                mse, theta = self.objective.mse_given_poles(decoded.a, decoded.delay)
+            else:
+                theta = decoded.theta
+                mse = self.objective.mse(theta, decoded.delay)
+            self.evaluations += rows.size
+            self._known.update(zip(first, mse.tolist()))
+            best = int(np.argmin(mse))
+            if mse[best] < self.best_mse:
+                self.best_mse = float(mse[best])
+                self.best_theta = theta[best].copy()
+                self.best_delay = int(decoded.delay[best])
+        return np.array([self._known[key] for key in keys])
 
     def record(self, population_mse: np.ndarray) -> float:
         """Append one generation to the history; returns the best fitness so far."""
