@@ -1,4 +1,5 @@
-"""Read identification data (valve voltage in, joint angle out) from rosbag2 bags, ZOH-aligned.
+"""
+Read identification data (valve voltage in, joint angle out) from rosbag2 bags, ZOH-aligned.
 
 A bag is a rosbag2 directory (``metadata.yaml`` beside ``.mcap`` or ``.db3`` files) or a single
 ``.mcap`` / ``.db3`` file, written by ``bag_recorder``, by ``ros2 bag record`` or by ``rosbags``.
@@ -42,7 +43,8 @@ MAX_CDR_PADDING = 7
 
 
 def one_line(text: str) -> str:
-    """``text`` as one line: its first line and its unindented ones, joined by '; '.
+    """
+    ``text`` as one line: its first line and its unindented ones, joined by '; '.
 
     Parser messages (YAML, for one) quote the offending source in indented lines with a caret
     under it; those add nothing on a single error line.
@@ -65,7 +67,8 @@ class BagError(ValueError):
 
 @dataclass(frozen=True)
 class TopicSeries:
-    """One scalar signal read from a bag.
+    """
+    One scalar signal read from a bag.
 
     Attributes
     ----------
@@ -77,6 +80,7 @@ class TopicSeries:
         Sample values (rad for joint positions, V for the valve voltage).
     time_source : str
         ``'header.stamp'`` or ``'log time'``.
+
     """
 
     topic: str
@@ -87,7 +91,8 @@ class TopicSeries:
 
 @dataclass(frozen=True)
 class IdentificationData:
-    """Input/output samples ready for identification.
+    """
+    Input/output samples ready for identification.
 
     Attributes
     ----------
@@ -111,6 +116,7 @@ class IdentificationData:
         ``'header.stamp'`` or ``'log time'``.
     dropped_leading : int
         Output samples dropped because no input preceded them.
+
     """
 
     u: np.ndarray
@@ -127,12 +133,13 @@ class IdentificationData:
 
     @property
     def samples(self) -> int:
-        """Number of aligned samples."""
+        """Return the number of aligned samples."""
         return int(self.y.size)
 
 
 def deserialize_cdr(typestore: Typestore, rawdata: bytes | memoryview, msgtype: str) -> Any:
-    """Deserialize CDR bytes, accepting the trailing padding Fast CDR (rclpy) writes.
+    """
+    Deserialize CDR bytes, accepting the trailing padding Fast CDR (rclpy) writes.
 
     ``typestore.deserialize_cdr`` refuses more than 3 bytes after the message; a message that
     ends in an empty sequence (``JointState`` with ``effort=[]``) serialized by rclpy carries 4.
@@ -143,6 +150,7 @@ def deserialize_cdr(typestore: Typestore, rawdata: bytes | memoryview, msgtype: 
     ------
     rosbags.serde.SerdeError
         The bytes are not a valid ``msgtype``.
+
     """
     try:
         return typestore.deserialize_cdr(rawdata, msgtype)
@@ -160,7 +168,7 @@ def deserialize_cdr(typestore: Typestore, rawdata: bytes | memoryview, msgtype: 
 
 
 def _storage_path(path: Path) -> Path:
-    """The path AnyReader should open: a bag directory or a single storage file."""
+    """Return what AnyReader should open: a bag directory or a single storage file."""
     if not path.exists():
         raise BagError(path, 'no such file or directory')
     if path.is_dir():
@@ -179,7 +187,7 @@ def _storage_path(path: Path) -> Path:
 
 
 def _match_topic(path: Path, name: str, topics: dict[str, str]) -> str:
-    """The bag topic meant by ``name`` (exact, with a leading '/', or a unique namespaced one)."""
+    """Find the bag topic meant by ``name`` (exact, with '/', or a unique namespaced one)."""
     if name in topics:
         return name
     absolute = '/' + name.lstrip('/')
@@ -200,7 +208,8 @@ def _stamp_ns(message: Any) -> int:
 
 def read_series(path: Path | str, output_topic: str, input_topic: str,
                 joint: str) -> tuple[TopicSeries, TopicSeries]:
-    """Read the joint position series and the valve voltage series from a bag.
+    """
+    Read the joint position series and the valve voltage series from a bag.
 
     Parameters
     ----------
@@ -222,6 +231,7 @@ def read_series(path: Path | str, output_topic: str, input_topic: str,
     ------
     BagError
         Missing or unreadable bag, missing topic, wrong type, missing joint, empty series.
+
     """
     path = Path(path)
     storage = _storage_path(path)
@@ -286,13 +296,15 @@ def _check_increasing(path: Path, series: TopicSeries, strict: bool) -> None:
 
 
 def estimate_sample_time(time_ns: np.ndarray, max_jitter: float = 0.5) -> float:
-    """Median sample period [s] of increasing times [ns], checked for uniformity.
+    """
+    Median sample period [s] of increasing times [ns], checked for uniformity.
 
     Raises
     ------
     ValueError
         Fewer than two samples, or some period differs from the median by more than
         ``max_jitter`` times the median (a dropped sample, a paused clock).
+
     """
     dt = np.diff(np.asarray(time_ns, dtype=np.int64))
     if dt.size < 1:
@@ -308,7 +320,8 @@ def estimate_sample_time(time_ns: np.ndarray, max_jitter: float = 0.5) -> float:
 
 def zoh_align(output_time_ns: np.ndarray, input_time_ns: np.ndarray, input_values: np.ndarray,
               sample_time_ns: int) -> tuple[int, np.ndarray]:
-    """Zero-order-hold input for each output sample: ``u(k)`` = last input with time < t_(k+1).
+    """
+    Zero-order-hold input for each output sample: ``u(k)`` = last input with time < t_(k+1).
 
     Parameters
     ----------
@@ -326,6 +339,7 @@ def zoh_align(output_time_ns: np.ndarray, input_time_ns: np.ndarray, input_value
     (int, numpy.ndarray)
         ``k0``, the first output sample that has an input (earlier ones are dropped), and
         ``u(k)`` for ``k = k0 .. N-1``.
+
     """
     t = np.asarray(output_time_ns, dtype=np.int64)
     boundaries = np.append(t[1:], t[-1] + np.int64(sample_time_ns))
@@ -339,7 +353,8 @@ def read_identification_data(path: Path | str, *, input_topic: str = 'valve_comm
                              output_topic: str = 'joint_states', joint: str = 'pam_joint',
                              input_offset: float = 5.0, min_samples: int = 20,
                              max_jitter: float = 0.5) -> IdentificationData:
-    """Read a bag and return ZOH-aligned ``u`` [V, minus ``input_offset``] and ``y`` [rad].
+    """
+    Read a bag and return ZOH-aligned ``u`` [V, minus ``input_offset``] and ``y`` [rad].
 
     Parameters
     ----------
@@ -360,6 +375,7 @@ def read_identification_data(path: Path | str, *, input_topic: str = 'valve_comm
         Everything :func:`read_series` raises, plus: timestamps going backwards or repeating,
         input and output times on different clocks, non-uniform sampling, too few samples,
         NaN or infinite values.
+
     """
     path = Path(path)
     out, inp = read_series(path, output_topic, input_topic, joint)

@@ -1,4 +1,5 @@
-"""``pam_identify``: identify the joint's ARX model offline from a rosbag2 bag (LS, GA, MGA).
+"""
+``pam_identify``: identify the joint's ARX model offline from a rosbag2 bag (LS, GA, MGA).
 
 Usage::
 
@@ -81,7 +82,7 @@ def _min_samples(na: int, nb: int, integrator: bool) -> int:
 
 
 def _choose(results: dict[str, Any]) -> str:
-    """Method whose model ``--out`` writes: the highest fitness, MGA first on ties."""
+    """Pick the method whose model ``--out`` writes: the highest fitness, MGA on ties."""
     def key(method: str) -> tuple[float, bool]:
         fitness = float(results[method].fitness)
         return (-fitness if not math.isnan(fitness) else math.inf, method != 'mga')
@@ -90,7 +91,8 @@ def _choose(results: dict[str, Any]) -> str:
 
 def _settings(generations: int | None, population: int | None,
               encoding: str | None) -> GaSettings | None:
-    """GA settings with the given overrides (``None`` everywhere keeps the paper's defaults).
+    """
+    GA settings with the given overrides (``None`` everywhere keeps the paper's defaults).
 
     A population smaller than the paper's D = 25 parents shrinks D and ρ with it.
     """
@@ -119,13 +121,15 @@ def identify_bag(bag: Path, *, method: str = 'mga', criterion: str = 'simulation
                  population: int | None = None, encoding: str | None = None,
                  refine: bool = True, quiet: bool = False,
                  stdout: TextIO | None = None, stderr: TextIO | None = None) -> int:
-    """Identify the ARX model in ``bag`` and write the model file and the report.
+    """
+    Identify the ARX model in ``bag`` and write the model file and the report.
 
     Returns
     -------
     int
         0 on success, 2 on bad input (one line on ``stderr``, nothing written), 1 when an
         output could not be written.
+
     """
     stdout = stdout or sys.stdout
     stderr = stderr or sys.stderr
@@ -264,7 +268,7 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``pam_identify``."""
+    """Build the argument parser of ``pam_identify``."""
     parser = argparse.ArgumentParser(
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(

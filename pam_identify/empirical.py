@@ -12,7 +12,8 @@ __all__ = ['EmpiricalResponse', 'estimate_frequency_response']
 
 @dataclass(frozen=True)
 class EmpiricalResponse:
-    """A non-parametric frequency response estimate.
+    """
+    A non-parametric frequency response estimate.
 
     Attributes
     ----------
@@ -25,6 +26,7 @@ class EmpiricalResponse:
         the input did not excite or where noise dominates.
     segment_length : int
         Samples per Welch segment (sets the resolution ``1 / (segment_length Ts)``).
+
     """
 
     frequencies: np.ndarray
@@ -35,7 +37,8 @@ class EmpiricalResponse:
 
 def estimate_frequency_response(u: np.ndarray, y: np.ndarray, sample_time: float,
                                 segment_length: int | None = None) -> EmpiricalResponse:
-    """Welch's H1 estimate ``H(f) = P_uy(f) / P_uu(f)`` with linear detrending per segment.
+    r"""
+    Welch's H1 estimate ``H(f) = P_uy(f) / P_uu(f)`` with linear detrending per segment.
 
     Parameters
     ----------
@@ -56,7 +59,8 @@ def estimate_frequency_response(u: np.ndarray, y: np.ndarray, sample_time: float
     comparable with :meth:`pam_identify.arx.ArxModel.frequency_response`. The linear detrend
     removes the drift of an integrating plant from every segment.
 
-    .. math:: \\hat H(f) = \\frac{\\hat P_{uy}(f)}{\\hat P_{uu}(f)}
+    .. math:: \hat H(f) = \frac{\hat P_{uy}(f)}{\hat P_{uu}(f)}
+
     """
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)

@@ -1,4 +1,5 @@
-"""Identification report: ``identification.json``, a Table-1-like Markdown table, PNG figures.
+"""
+Identification report: ``identification.json``, a Table-1-like Markdown table, PNG figures.
 
 Files written by :func:`write_report` into a directory:
 
@@ -46,7 +47,8 @@ ALL_REPORT_FILES = REPORT_FILES + ('validation.png',)  # the last only with a va
 
 
 def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
-    """Normalized fit ``100 (1 - ||y - ŷ|| / ||y - mean(y)||)`` [%] as MATLAB's ``compare``.
+    """
+    Return the normalized fit ``100 (1 - ||y - ŷ|| / ||y - mean(y)||)`` [%] (MATLAB ``compare``).
 
     100 % is a perfect fit, 0 % no better than the mean, negative worse than it. Samples where
     ``ŷ`` is NaN (the model's initial state, see :func:`simulate_model`) are left out.
@@ -63,7 +65,8 @@ def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
 
 
 def simulate_model(model: ArxModel, data: IdentificationData) -> np.ndarray:
-    """Free-run (simulation) output [rad] of ``model`` driven by ``data.u``.
+    """
+    Free-run (simulation) output [rad] of ``model`` driven by ``data.u``.
 
     The initial state is fitted by least squares, as the ``simulation`` criterion of
     :class:`~pam_identify.objective.Objective` does (MATLAB's ``compare`` also estimates it
@@ -85,7 +88,7 @@ def simulate_model(model: ArxModel, data: IdentificationData) -> np.ndarray:
 
 
 def _number(value: float) -> float | None:
-    """A JSON-safe float (``None`` for inf/NaN)."""
+    """Return a JSON-safe float (``None`` for inf/NaN)."""
     value = float(value)
     return value if math.isfinite(value) else None
 
@@ -93,7 +96,8 @@ def _number(value: float) -> float | None:
 def summarize(results: Mapping[str, Any], data: IdentificationData,
               validation: IdentificationData | None = None,
               chosen: str | None = None) -> dict[str, Any]:
-    """The ``identification.json`` document.
+    """
+    Build the ``identification.json`` document.
 
     Parameters
     ----------
@@ -105,6 +109,7 @@ def summarize(results: Mapping[str, Any], data: IdentificationData,
         A second bag for the validation fit %.
     chosen : str, optional
         Method whose model ``--out`` wrote.
+
     """
     methods: dict[str, Any] = {}
     for name, result in results.items():
@@ -223,7 +228,8 @@ def plot_data(path: Path, data: IdentificationData) -> None:
 
 
 def plot_convergence(path: Path, results: Mapping[str, Any]) -> None:
-    """Figures 3-4: best/mean fitness, the best chromosome's parameters and delay per generation.
+    """
+    Figures 3-4: best/mean fitness, the best chromosome's parameters and delay per generation.
 
     Dotted lines mark each GA method's final estimate (after the refinement, when it ran).
     """
@@ -361,7 +367,7 @@ def plot_frequency_response(path: Path, results: Mapping[str, Any],
 
 
 def plot_residuals(path: Path, results: Mapping[str, Any], data: IdentificationData) -> None:
-    """Simulation residuals ``y - ŷ`` [deg] per method, over time and as a histogram."""
+    """Plot the simulation residuals ``y - ŷ`` [deg] per method, over time and as a histogram."""
     figure = Figure(figsize=(11, 2.4 * max(len(results), 1) + 0.6), layout='constrained')
     axes = figure.subplots(max(len(results), 1), 2, squeeze=False,
                            gridspec_kw={'width_ratios': [4, 1]})

@@ -63,7 +63,7 @@ def write_bag(path: Path, storage: str, *, out_times_ns: Sequence[int], position
 
 def lockstep_bag(path: Path, storage: str, n: int = 200, sample_ns: int = 10_000_000,
                  start_ns: int = 0, **kwargs: object) -> tuple[Path, np.ndarray, np.ndarray]:
-    """A bag like a lockstep run: y(k) stamped t_k, the command u(k) logged at t_k too."""
+    """Write a bag like a lockstep run: y(k) stamped t_k, the command u(k) logged at t_k too."""
     rng = np.random.default_rng(3)
     times = start_ns + sample_ns * np.arange(n)
     y = np.cumsum(rng.normal(0.0, 1e-3, n))

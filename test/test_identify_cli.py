@@ -24,7 +24,7 @@ FAST_GA = ['--generations', '12', '--population', '40', '--quiet']
 
 def arx_bag(path: Path, storage: str = 'mcap', n: int = 1000, seed: int = 4,
             noise: float = 2e-5) -> Path:
-    """A lockstep-like bag of TRUTH driven by a 50 ms PRBS, with white equation noise [rad]."""
+    """Write a lockstep-like bag of TRUTH driven by a 50 ms PRBS, white equation noise [rad]."""
     rng = np.random.default_rng(seed)
     u = np.where(rng.integers(0, 2, n // 5).repeat(5) > 0, 0.2, -0.2)
     y = TRUTH.simulate(u) + signal.lfilter([1.0], TRUTH.a_polynomial(), rng.normal(0, noise, n))
