@@ -101,15 +101,16 @@ def test_rerun_replaces_the_report(bags: dict[str, Path], tmp_path: Path) -> Non
 
 
 def test_least_squares_is_optimal_for_prediction(bags: dict[str, Path],
-                                                 tmp_path: Path) -> None:
-    report = tmp_path / 'report'
+                                                 capsys: pytest.CaptureFixture) -> None:
     assert cli.main([str(bags['train']), '--method', 'all', '--criterion', 'prediction',
-                     '--report-dir', str(report), *FAST_GA]) == 0
-    methods = json.loads((report / 'identification.json').read_text())['methods']
-    assert {m['criterion'] for m in methods.values()} == {'prediction'}
+                     *FAST_GA]) == 0
+    found = re.findall(r'^ *(\w+): .* prediction MSE ([0-9.e+-]+) rad²', capsys.readouterr().out,
+                       re.MULTILINE)
+    mse = {name: float(value) for name, value in found}
+    assert set(mse) == {'ls', 'ga', 'mga'}
     # least squares minimises exactly the one-step error over the same window, at every delay
-    for name in ('ga', 'mga'):
-        assert methods['ls']['mse'] <= methods[name]['mse'] * (1 + 1e-9)
+    # (the summary prints 4 significant digits)
+    assert mse['ls'] <= min(mse['ga'], mse['mga']) * (1 + 1e-3)
 
 
 def test_progress_per_generation_on_stderr(bags: dict[str, Path],
