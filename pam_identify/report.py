@@ -176,7 +176,7 @@ def markdown_table(document: Mapping[str, Any]) -> str:
             cells = ([LABELS.get(method, method)] + [f'{v:.6g}' for v in m['a']]
                      + [f'{v * scale:.6g}' for v in m['b']]
                      + [str(m['delay']), f"{m['offset'] * scale:.4g}",
-                        f'{1.0 / (mse * scale ** 2):.5g}' if mse else 'inf',
+                        _fitness_text(mse, scale),
                         f'{mse * scale ** 2:.4g}' if mse is not None else '—',
                         _percent(m['fit_percent'])])
             if validated:
@@ -185,8 +185,11 @@ def markdown_table(document: Mapping[str, Any]) -> str:
         return rows
 
     criteria = sorted({m['criterion'] for m in methods.values()})
+    form = ('A(q⁻¹) Δy(k) = q⁻ᵈ B(q⁻¹) u(k) + c' if some['integrator']
+            else 'A(q⁻¹) y(k) = q⁻ᵈ B(q⁻¹) u(k) + c')
     lines = [
         '# ARX identification (paper Table 1)', '',
+        f'Model: {form} (eqs. 5, 8), A = 1 + a1 q⁻¹ + …, B = b1 q⁻¹ + …', '',
         f"Bag `{document['bag']}`: {document['samples']} samples, Ts = "
         f"{document['sample_time'] * 1e3:.4g} ms, input = valve voltage − "
         f"{document['input_offset']:g} V, criterion: {', '.join(criteria)} "
@@ -200,6 +203,13 @@ def markdown_table(document: Mapping[str, Any]) -> str:
     if document.get('model_file_method'):
         lines += [f"Model file written from: {LABELS.get(document['model_file_method'])}", '']
     return '\n'.join(lines)
+
+
+def _fitness_text(mse: float | None, scale: float) -> str:
+    """Format ``1/MSE`` in the scaled unit (``mse`` None: not finite, so fitness 0)."""
+    if mse is None:
+        return '0'
+    return 'inf' if mse == 0 else f'{1.0 / (mse * scale ** 2):.5g}'
 
 
 def _percent(value: float | None) -> str:
