@@ -15,7 +15,9 @@ An observer node in this process records ``joint_states`` (header stamp and arri
 ``valve_command`` and ``controller_diagnostics`` (arrival). Matching: the reference is 0, so the
 controller's diagnostics ``error = r(t_k) - y(t_k)`` is exactly ``-position`` of the sample it
 answered (noise makes every position distinct); the ``valve_command`` published in the same
-callback is the one whose arrival is nearest that diagnostics message (within Ts/2). The loop
+callback is the one whose arrival is nearest that diagnostics message (within Ts/2); a sample
+the tag misses falls back to arrival order (the first command to reach the observer after the
+sample and before the next one; the output says how many were matched each way). The loop
 latency of sample k is ``arrival(valve_command_k) - stamp(joint_states_k)``: the stamp is taken
 by ``joint_sim`` right before it publishes, on the system clock this process reads too, so the
 figure spans sim → controller → DDS back to a reader (about what joint_sim itself sees).
@@ -35,6 +37,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -50,8 +54,8 @@ from process_harness import (ManagedProcess, ProcessHarness,  # noqa: E402
                              allocate_domain_id)
 
 PING_TOPIC = 'bench_ping'
-WARM_UP = 1.0          # s after the first valve_command before the window opens
-SIM_PAD = 8.0          # s of simulated time beyond the window (discovery, warm-up)
+WARM_UP = 2.0          # s after the first valve_command before the window opens
+DISCOVERY_TIMEOUT = 120.0   # s; discovery on this shared machine took from 0.2 s to over 20 s
 PING_RATE = 100.0      # Hz
 
 
@@ -166,6 +170,7 @@ class RunResult:
     achieved_rate: float = math.nan     # Hz over the window
     latency: np.ndarray = field(default_factory=lambda: np.zeros(0))   # ns, stamp based
     reader_latency: np.ndarray = field(default_factory=lambda: np.zeros(0))  # ns, arrivals
+    tagged: int = 0                     # samples matched by the diagnostics tag
     unanswered: int = 0                 # samples with no matched command
     late_answers: int = 0               # commands after the next sample's stamp
     late_ticks: int = 0                 # periods > 1.5 Ts
@@ -205,6 +210,15 @@ def analyse(records: Records, rate: float, window_start: int, window_end: int,
         best = min(near, key=lambda i: abs(command_times[i] - arrival))
         if abs(command_times[best] - arrival) < period / 2:
             answer[k] = command_times[best]
+    tagged = answer >= 0
+    # Fallback where the tag found nothing: the first command to arrive after the sample did
+    # (at this observer) and before the next one.
+    for k in np.flatnonzero(~tagged):
+        j = int(np.searchsorted(command_times, arrivals[k]))
+        limit = arrivals[k + 1] if k + 1 < len(states) else arrivals[k] + period
+        if j < command_times.size and command_times[j] < limit:
+            answer[k] = command_times[j]
+    result.tagged = int(np.sum(tagged))
     ages = np.array([d[2] for d in records.diagnostics
                      if window_start <= d[0] <= window_end and d[2] >= 0.0])
     periods = np.diff(stamps)
@@ -274,21 +288,26 @@ def run_rate(rate: float, seconds: float, law: str, domain_id: int, observer: Be
                            and observer.count_publishers('controller_diagnostics') >= 1
                            and observer.count_publishers('arx_params') >= 1
                            and observer.count_publishers('reference_preview') >= 1
-                           and observer.count_subscribers('joint_states') >= 3, 60.0, processes)
+                           and observer.count_subscribers('joint_states') >= 3,
+                           DISCOVERY_TIMEOUT, processes)
         if not ready:
             result.error = 'nodes did not come up:\n' + harness.outputs()
             return result
         observer.reset()
-        started['ping'] = harness.start('python', str(Path(__file__).resolve()),
-                                        '--ping-publisher', str(seconds + SIM_PAD),
-                                        extra_env=transport_env)
+        # Both run until SIGINT: discovery time is not known in advance.
         started['joint_sim'] = harness.start('joint_sim', params={
             'mode': 'realtime', 'plant': 'pam', 'pam.sample_time': ts,
-            'pam.integration_steps': integration_steps(ts),
-            'duration': seconds + SIM_PAD}, extra_env=transport_env)
+            'pam.integration_steps': integration_steps(ts)}, extra_env=transport_env)
+        started['ping'] = harness.start('python', str(Path(__file__).resolve()),
+                                        '--ping-publisher', str(3600.0),
+                                        extra_env=transport_env)
         processes = list(started.values())
-        if not wait_until(lambda: observer.records.commands, 30.0, processes):
-            result.error = 'no valve_command after 30 s:\n' + harness.outputs()
+        if not wait_until(lambda: observer.records.commands and observer.records.pings,
+                          DISCOVERY_TIMEOUT, processes):
+            result.error = (f'no valve_command or ping after {DISCOVERY_TIMEOUT:g} s '
+                            f'({len(observer.records.states)} '
+                            f'joint_states, {len(observer.records.pings)} pings seen):\n'
+                            + harness.outputs() + stacks(started))
             return result
         window_start = observer.records.commands[0][0] + int(WARM_UP * 1e9)
         window_end = window_start + int(seconds * 1e9)
@@ -302,14 +321,28 @@ def run_rate(rate: float, seconds: float, law: str, domain_id: int, observer: Be
             if cpu_before[name] is not None and cpu_after[name] is not None:
                 result.cpu[name] = 100.0 * (cpu_after[name] - cpu_before[name]) / seconds
         sim = started['joint_sim']
-        sim.wait_for_output(r'finished after', timeout=SIM_PAD * 3 + 30.0)
+        sim.stop(signal.SIGINT)
         for line in sim.output().splitlines():
-            if 'finished after' in line or 'stopped:' in line:
-                result.sim_counters = line.split(': ', 2)[-1].strip()
+            if 'stopped:' in line:     # counters since its start, warm-up included
+                result.sim_counters = line.split('stopped: ', 1)[-1].strip()
         time.sleep(0.2)
         records = observer.reset()
     analyse(records, rate, window_start, window_end, result)
     return result
+
+
+def stacks(processes: dict[str, ManagedProcess]) -> str:
+    """``py-spy dump`` of every live process (when py-spy is installed), for a stuck run."""
+    py_spy = Path(sys.executable).parent / 'py-spy'
+    if not py_spy.exists():
+        return ''
+    text = ''
+    for name, process in processes.items():
+        if process.alive():
+            dump = subprocess.run([str(py_spy), 'dump', '--pid', str(process.pid)],
+                                  capture_output=True, text=True, timeout=60)
+            text += f'--- py-spy dump {name} ---\n{dump.stdout}{dump.stderr}\n'
+    return text
 
 
 def ms(value: float) -> str:
@@ -407,7 +440,8 @@ def main(argv: list[str] | None = None) -> int:
             if result.error:
                 print(result.error)
             else:
-                print(f'   {result.samples} samples, missed {result.missed} '
+                print(f'   {result.samples} samples ({result.tagged} matched by the tag, the '
+                      f'rest by arrival order), missed {result.missed} '
                       f'(unanswered {result.unanswered}, late {result.late_answers}, '
                       f'late ticks {result.late_ticks}); joint_sim: {result.sim_counters}')
     finally:
