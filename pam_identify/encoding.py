@@ -128,11 +128,6 @@ class Encoding:
             position += gene.bits
         self.n_bits = position
 
-    @property
-    def parameter_genes(self) -> list[int]:
-        """Return the indices of the genes that hold parameters (all but the delay gene)."""
-        return [i for i, gene in enumerate(self.genes) if gene.name != 'delay']
-
     def values(self, population: np.ndarray) -> np.ndarray:
         """Decode the gene values, shape (P, number of genes)."""
         columns = []

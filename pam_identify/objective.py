@@ -166,6 +166,14 @@ class Objective:
             forcing += b[:, m:m + 1] * self._u_lag[1 + delay + m]
         return forcing
 
+    def _autoregression(self, a: np.ndarray) -> np.ndarray:
+        """Return ``(A - 1) y`` for every row (with ``Δ`` when integrating), shape (P, N)."""
+        a_full = self._full_a(a)
+        total = np.zeros((a.shape[0], self.y.size))
+        for j in range(1, a_full.shape[1]):  # elementwise: no threaded BLAS for a thin product
+            total += a_full[:, j:j + 1] * self._y_lag[j]
+        return total
+
     def _basis(self, a_full: np.ndarray, forcing: np.ndarray) -> np.ndarray:
         """
         Responses of one candidate over ``k = order .. N-1`` whose combination is ``ŷ``.
@@ -176,19 +184,22 @@ class Objective:
         samples), and with an offset the response to ``c = 1`` (the step response ``Σh``).
         """
         order = self.structure.order
-        x = np.zeros((2, forcing.size - order))
+        length = forcing.size - order
+        x = np.zeros((2, length))
         x[0] = forcing[order:]
         x[1, 0] = 1.0
         filtered = signal.lfilter([1.0], a_full, x)
         impulse = filtered[1]
-        shifted = [impulse] + [np.concatenate((np.zeros(m), impulse[:-m]))
-                               for m in range(1, order)]
-        rows = [filtered[0]]
+        padded = np.concatenate((np.zeros(order - 1), impulse))
+        shifted = _lagged(padded, 0, order, length)  # row m: the impulse delayed by m
+        # ŷ(i) enters the initial state as zi[m] = -Σ_{j>m} a_j ŷ(order + m - j)
+        mixing = np.zeros((order, order))
         for i in range(order):
-            rows.append(-sum(a_full[order + m - i] * shifted[m] for m in range(i + 1)))
+            mixing[i, :i + 1] = -a_full[order - i:order + 1]
+        rows = [filtered[0][None, :], mixing @ shifted]
         if self.structure.offset:
-            rows.append(np.cumsum(impulse))
-        return np.array(rows)
+            rows.append(np.cumsum(impulse)[None, :])
+        return np.concatenate(rows)
 
     def _check(self, a: np.ndarray, b: np.ndarray, delay: np.ndarray | int) -> tuple:
         a = np.atleast_2d(np.asarray(a, dtype=float))
@@ -257,13 +268,12 @@ class Objective:
         a, _, delay = self._check(a, np.zeros((np.atleast_2d(a).shape[0], 1)), delay)
         p, order, nb = a.shape[0], s.order, s.nb
         self.evaluations += p
-        end = self.y.size
         rows = nb + (1 if s.offset else 0)
         if self.criterion == 'prediction':
             basis = np.ones((p, rows, self.samples))
             for m in range(nb):
                 basis[:, m] = self._u_lag[1 + delay + m][:, self.start:]
-            target = self.y[self.start:] + self._full_a(a)[:, 1:] @ self._y_lag[1:, self.start:]
+            target = self.y[self.start:] + self._autoregression(a)[:, self.start:]
             stable = np.all(np.isfinite(a), axis=1)
         else:
             rows += order
@@ -274,16 +284,17 @@ class Objective:
             x[0] = self.u
             x[1, order] = 1.0  # impulse: its shifts span the free responses
             x[2:, order:] = 1.0  # the constant c acts from k = order on
-            window = np.arange(self.start, end)
-            lags = window[None, :] - 1 - np.arange(nb)[:, None]  # before the delay shift
-            shifts = window[None, :] - np.arange(order)[:, None]
             stable = _stable(a)
             with np.errstate(over='ignore', invalid='ignore'):
                 for i in np.flatnonzero(stable):
                     filtered = signal.lfilter([1.0], a_full[i], x)
                     rows_i = basis[i]
-                    rows_i[:nb] = filtered[0, lags - delay[i]]
-                    rows_i[nb:nb + order] = filtered[1, shifts]
+                    # row m: the filtered input delayed by 1 + d + m; row nb + k: the
+                    # impulse response delayed by k (strided views, newest lag first)
+                    rows_i[:nb] = _lagged(filtered[0], self.start - delay[i] - nb, nb,
+                                          self.samples)
+                    rows_i[nb:nb + order] = _lagged(filtered[1], self.start - order + 1, order,
+                                                    self.samples)
                     if s.offset:
                         rows_i[-1] = filtered[2, self.start:]
                     gram[i] = rows_i @ rows_i.T
@@ -324,7 +335,7 @@ class Objective:
     def _predictions(self, a: np.ndarray, b: np.ndarray, delay: np.ndarray,
                      offset: np.ndarray) -> np.ndarray:
         forcing = self._forcing(b, delay) + offset[:, None]
-        return forcing - self._full_a(a)[:, 1:] @ self._y_lag[1:]
+        return forcing - self._autoregression(a)
 
     def initial_outputs(self, theta: np.ndarray, delay: int) -> np.ndarray:
         """
@@ -374,6 +385,14 @@ class Objective:
             return target - initial[0] @ free[0]
 
 
+def _lagged(signal_: np.ndarray, first: int, count: int, length: int) -> np.ndarray:
+    """Return rows ``signal_[first + r : first + r + length]`` for ``r = count-1 .. 0``."""
+    step = signal_.strides[0]
+    rows = np.lib.stride_tricks.as_strided(signal_[first:], shape=(count, length),
+                                           strides=(step, step), writeable=False)
+    return rows[::-1]
+
+
 def _least_squares(basis: np.ndarray, target: np.ndarray, gram: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
     """
@@ -397,10 +416,11 @@ def _least_squares(basis: np.ndarray, target: np.ndarray, gram: np.ndarray | Non
     equilibrated += np.eye(f) * (1e-12 + ~positive)[:, :, None]
     with np.errstate(over='ignore', invalid='ignore'):
         inverse = np.linalg.inv(equilibrated) * scale[:, :, None] * scale[:, None, :]
-        beta = np.einsum('pfg,pg->pf', inverse, np.einsum('pfm,pm->pf', basis, target))
-        residual = target - np.einsum('pf,pfm->pm', beta, basis)
-        correlation = np.einsum('pfm,pm->pf', basis, residual)
-        delta = np.einsum('pfg,pg->pf', inverse, correlation)
+        # batched matrix products (BLAS per candidate) rather than einsum over (P, f, M)
+        beta = (inverse @ (basis @ target[:, :, None]))[:, :, 0]
+        residual = target - (beta[:, None, :] @ basis)[:, 0]
+        correlation = (basis @ residual[:, :, None])[:, :, 0]
+        delta = (inverse @ correlation[:, :, None])[:, :, 0]
         # ||r - δ B||² = ||r||² - δ·(B r) for δ = G⁻¹ B r: no second pass over the data
         rss = (np.einsum('pm,pm->p', residual, residual)
                - np.einsum('pf,pf->p', delta, correlation))
