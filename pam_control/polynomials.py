@@ -59,9 +59,9 @@ def diophantine(a: np.ndarray, steps: int, c: np.ndarray | None = None
     Returns
     -------
     e, f : numpy.ndarray
-        ``E`` of degree ``steps - 1`` and ``F`` of degree ``max(deg A, deg C) - 1`` … in
-        ascending powers, so that ``y(k+steps) = F y(k) + E B u(k - 1 + ...)`` (eq. 25 with the
-        MVC choice of eq. 27 generalised to a delay).
+        ``E`` of degree ``steps - 1`` and ``F`` of degree ``max(deg A, deg C) - 1``, ascending
+        powers. For ``A y = q^-steps B' u + e`` (``C = 1``) this gives the predictor
+        ``y(k + steps) = F y(k) + E B' u(k) + E e(k + steps)`` used by the MVC (eqs. 25–29).
 
     Notes
     -----
