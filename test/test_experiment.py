@@ -62,6 +62,33 @@ def test_full_loop_tracks_and_same_seed_same_trajectory(tmp_path):
     assert references[0] <= 1 and references[-1] >= 299
 
 
+def _identified_model():
+    """Least squares on a 20 s PRBS run of the plant core, the model form the demo uses."""
+    from pam_control.trajectory import PrbsExcitation, TrajectoryConfig
+    from pam_identify.identification import identify
+    from pam_sim.plant import PamJointParams, PamJointPlant
+
+    plant = PamJointPlant(PamJointParams(), seed=1)
+    excitation = PrbsExcitation(TrajectoryConfig(mode='prbs'))
+    u = excitation.voltage(np.arange(2000) * 0.01) - 5.0
+    y = [plant.reset().position] + [plant.step(5.0 + v).position for v in u[:-1]]
+    return identify('ls', u, np.array(y), na=3, nb=3, integrator=True, refine=False).model
+
+
+def test_adaptive_gpc_loop_is_deterministic(tmp_path):
+    scenario = load_scenario(_scenario(tmp_path, law='gpc'))
+    model = _identified_model()
+    runs = [run_scenario(scenario, 'gpc', model=model, record_bag=False) for _ in range(2)]
+    first, second = runs
+    assert np.array_equal(first.series.angle, second.series.angle)
+    assert np.array_equal(first.series.parameters, second.series.parameters)
+    # the estimate moved (the loop is adaptive) and the loop tracks the step
+    assert np.ptp(first.series.parameters, axis=0).max() > 0
+    assert not first.metrics.diverged and not first.fallback_used
+    assert math.degrees(first.metrics.final_error) < 0.5
+    assert first.metrics.steps[0].overshoot_percent < 10.0
+
+
 def test_open_loop_prbs_run(tmp_path):
     path = _scenario(tmp_path, name='short_prbs', duration=2.0, law='',
                      trajectory={'mode': 'prbs', 'prbs_seed': 2})
