@@ -43,9 +43,10 @@ class MrlsConfig:
         '', 'C0 = initial_covariance·I when the initial model carries no covariance', 0.0, 1e12,
         exclusive_minimum=True))
     covariance_scale: float = field(default=1.0 / ENCODER_QUANTUM ** 2, metadata=spec(
-        '', "factor on the initial model's own covariance: least squares gives σ²(ΦᵀΦ)⁻¹, "
+        '1/rad^2', "factor on the initial model's own covariance: least squares gives σ²(ΦᵀΦ)⁻¹, "
         'the update of eqs. 13–15 wants (ΦᵀΦ)⁻¹; the default divides by one encoder quantum '
-        'squared [rad²], which is σ² of the joint\'s equation error (1 to set it as given)',
+        'squared, which is σ² of the joint\'s equation error (1: as given, for a model in rad; '
+        'for a model in deg the factor is divided by (180/π)²)',
         0.0, 1e12, exclusive_minimum=True))
     max_covariance_trace: float = field(default=1e6, metadata=spec(
         '', 'upper bound on trace(C); C is scaled down when it grows beyond it', 0.0, 1e15,
@@ -164,7 +165,9 @@ class MrlsEstimator:
         identity = np.eye(self._n) * self.config.initial_covariance
         if model.covariance is None:
             return identity
-        given = np.asarray(model.covariance, dtype=float) * self.config.covariance_scale
+        # covariance_scale is per rad² of equation-error variance: converted for a model in deg
+        given = (np.asarray(model.covariance, dtype=float) * self.config.covariance_scale
+                 / self._scale ** 2)
         m = self._na + self._nb
         if given.shape == (self._n, self._n):
             covariance = given.copy()
