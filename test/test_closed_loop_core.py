@@ -113,8 +113,8 @@ def test_ladder_targets_and_better_than_pid(identified: ArxModel) -> None:
     assert overshoot <= 2.0, gpc.metrics.steps
     assert settling <= 0.8, gpc.metrics.steps
     assert steady <= 0.05, gpc.metrics.steps
-    pid_overshoot, pid_settling, _ = worst_step(pid.metrics)
-    assert overshoot < pid_overshoot and settling < pid_settling
+    pid_overshoot, pid_settling, pid_steady = worst_step(pid.metrics)
+    assert overshoot < pid_overshoot and settling < pid_settling and steady < pid_steady
     assert not gpc.metrics.diverged and gpc.estimator.diagnostics.resets == 0
     assert np.all(np.isfinite(gpc.estimator.theta))
 
