@@ -30,7 +30,9 @@ import argparse
 import json
 import math
 import shutil
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -241,6 +243,24 @@ class _Logger:
             self.estimator = dict(zip(names, values))
 
 
+def _catch_signals(signalled: list[int], wake: Any) -> dict[int, Any]:
+    """Make SIGINT and SIGTERM complete ``wake`` (main thread only); return the old handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(number: int, _frame: Any) -> None:
+        signalled.append(number)
+        if not wake.done():
+            wake.set_result('signal')
+
+    return {number: signal.signal(number, handler) for number in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signals(previous: dict[int, Any]) -> None:
+    for number, handler in previous.items():
+        signal.signal(number, handler)
+
+
 def _make_executor(kind: str, context: Any) -> Any:
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
@@ -295,6 +315,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     from rclpy.context import Context
     from rclpy.exceptions import ParameterException
     from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
     from pam_control.trajectory_node import TrajectoryGeneratorNode
@@ -326,9 +347,13 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
 
     prepare_ros_environment(isolate_domain=True)
     context = Context()
-    rclpy.init(context=context, args=[])
+    # SIGINT/SIGTERM end the spin between callbacks (not inside one), then everything closes.
+    rclpy.init(context=context, args=[], signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Any] = []
     spinner = None
+    wake = Future()
+    signalled: list[int] = []
+    previous = _catch_signals(signalled, wake)
     try:
         def add(factory: Callable[..., Any], name: str, pairs: Sequence[tuple[str, Any]],
                 sim_time: bool = True) -> Any:
@@ -378,9 +403,13 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         spinner = _make_executor(executor, context)
         for node in nodes:
             spinner.add_node(node)
+        simulator.finished_future.add_done_callback(
+            lambda _: wake.done() or wake.set_result('finished'))
         started, cpu_started = time.perf_counter(), time.process_time()
-        spinner.spin_until_future_complete(simulator.finished_future, timeout_sec=timeout)
+        spinner.spin_until_future_complete(wake, timeout_sec=timeout)
         wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
+        if signalled:
+            raise KeyboardInterrupt
         if simulator.finished_future.done() and log:
             # the last messages may still be queued for the logger
             spinner.spin_until_future_complete(done, timeout_sec=5.0)
@@ -393,6 +422,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
                 f'{scenario.name} ({law}): the loop stalled at t = {reached:.2f} s of '
                 f'{scenario.duration:g} s after {wall:.0f} s wall time')
     finally:
+        _restore_signals(previous)
         if spinner is not None:
             spinner.shutdown()
         for node in reversed(nodes):

@@ -5,6 +5,11 @@ from __future__ import annotations
 import io
 import json
 import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -147,3 +152,32 @@ class _nothing:
 
     def __exit__(self, *exc):
         return False
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_cleanly_with_a_complete_bag(tmp_path, ros_subprocess_env, sig):
+    script = Path(sys.executable).parent / 'pam_experiment'
+    output = tmp_path / 'out'
+    process = subprocess.Popen([str(script), 'ladder', '--output', str(output)],
+                               env=ros_subprocess_env, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    try:
+        bag = output / 'ladder' / 'gpc' / 'bag'
+        deadline = time.monotonic() + 60
+        while not list(bag.glob('*.mcap')) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)
+        process.send_signal(sig)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 130
+    assert 'pam_experiment: interrupted' in err
+    assert 'Traceback' not in err and 'Exception in' not in err
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts['/joint_states'] > 10
+    assert not (output / 'metrics.json').exists()
