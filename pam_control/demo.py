@@ -289,6 +289,12 @@ def _report(root: Path, runs: dict[str, RunResult], model: ArxModel, paper_model
               'matches the plant\'s frequency response where ARX(2,2) does not: least squares '
               f'with its covariance, `model_gpc.yaml` ({_model_line(model)}); it seeds the '
               'estimator and the controller in every closed-loop run below.', '']
+    for folder in ('identification', 'identification_integrator'):
+        tables = sorted((root / folder).glob('*.md'))
+        if tables:
+            lines.append(f'Full report of `{folder}` (Table 1 in rad and deg, validation fit): '
+                         + ', '.join(f'[{t.name}]({_relative(t, root)})' for t in tables) + '.')
+    lines.append('')
     lines += _figures(root, root / 'identification')
     lines += ['', '## 3. Closed loop (paper §7, Figures 10–15)', '',
               'Every run: `joint_sim` (lockstep), `mrls_estimator`, `mvc_controller`, '
