@@ -1,4 +1,5 @@
-"""Per-sample cost of the MRLS update and of each control law, beside plain numpy baselines.
+"""
+Per-sample cost of the MRLS update and of each control law, beside plain numpy baselines.
 
 Run: ``python bench/bench_control.py`` (one core; prints CPU µs per sample). Goals (issue 4):
 estimator update <= 20 µs, gpc <= 100 µs. The baselines are measured in the same run:
@@ -33,7 +34,8 @@ def data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def per_sample(factory, n: int, repeats: int = 3) -> float:
-    """Best of ``repeats`` runs of ``factory()(k)`` for k in 0..n-1, in µs of CPU per call.
+    """
+    Best of ``repeats`` runs of ``factory()(k)`` for k in 0..n-1, in µs of CPU per call.
 
     CPU time of this process (``time.process_time``), so other processes sharing the core do
     not inflate the figure; the wall-clock cost on an idle core is about the same.

@@ -14,7 +14,7 @@ __all__ = ['CarimaPredictor']
 
 @lru_cache(maxsize=16)
 def _shift_skeleton(n_y: int, n_u: int) -> np.ndarray:
-    """The constant part of the state transition: the two shift registers of ``s``."""
+    """Return the constant part of the state transition: the two shift registers of ``s``."""
     size = n_y + n_u
     phi = np.zeros((size, size))
     phi[1:n_y, :n_y - 1] = np.eye(n_y - 1)
@@ -25,7 +25,8 @@ def _shift_skeleton(n_y: int, n_u: int) -> np.ndarray:
 
 
 class CarimaPredictor:
-    """The j-step-ahead predictions of GPC (Clarke, Mohtadi & Tuffs 1987) for one model.
+    """
+    The j-step-ahead predictions of GPC (Clarke, Mohtadi & Tuffs 1987) for one model.
 
     Parameters
     ----------
@@ -48,6 +49,7 @@ class CarimaPredictor:
     Δu_f(t-n_u)]``: ``f_j = h Φ^j s``. Row ``j`` of :attr:`free_map` is ``h Φ^j``, so at run
     time the free response costs one matrix-vector product. The forced part uses the plant's
     step response ``g_j`` and needs no ``T``.
+
     """
 
     def __init__(self, model: ArxModel, observer: np.ndarray, horizon: int) -> None:

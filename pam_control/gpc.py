@@ -62,7 +62,8 @@ class GpcConfig:
 
 
 class GpcLaw:
-    """GPC on a CARIMA model with T-filter, reference preview and clipped, windup-free input.
+    r"""
+    GPC on a CARIMA model with T-filter, reference preview and clipped, windup-free input.
 
     Notes
     -----
@@ -70,7 +71,7 @@ class GpcLaw:
 
     .. math::
 
-        J = \\sum_{j=N_1}^{N_2} (\\hat y(t+j) - w(t+j))^2 + λ \\sum_{j=1}^{N_u} Δu(t+j-1)^2
+        J = \sum_{j=N_1}^{N_2} (\hat y(t+j) - w(t+j))^2 + λ \sum_{j=1}^{N_u} Δu(t+j-1)^2
 
     over ``Δu(t) .. Δu(t+Nu-1)``, with ``ŷ = f + G Δu`` (free response from
     :class:`~pam_control.carima.CarimaPredictor`, ``G`` the Toeplitz matrix of the step
@@ -84,6 +85,7 @@ class GpcLaw:
     ``α``. The output is clipped to ``[u_min, u_max]`` and the *applied* ``Δu`` enters the
     prediction, which is the
     anti-windup. ``λ`` is given in deg²/V² and used as ``λ (π/180)²`` on the model in rad.
+
     """
 
     name = 'gpc'
@@ -115,7 +117,7 @@ class GpcLaw:
 
     @property
     def last_output(self) -> float:
-        """The voltage the law assumes is applied over the current period [V]."""
+        """Voltage [V] the law assumes is applied over the current period."""
         return self._u_last
 
     def record_applied(self, u: float) -> None:
@@ -123,7 +125,8 @@ class GpcLaw:
         self._u_last = float(u)
 
     def observe(self, y: float) -> None:
-        """Advance the filtered history with ``y(t)`` [rad] and the applied move, no output.
+        """
+        Advance the filtered history with ``y(t)`` [rad] and the applied move, no output.
 
         A law that uses GPC as its fallback calls this on the samples it computes itself, then
         :meth:`record_applied`, so a switch to GPC is bumpless.

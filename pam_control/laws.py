@@ -40,7 +40,8 @@ class ControlLaw(Protocol):
     diagnostics: ControllerDiagnostics
 
     def compute(self, y: float, reference: np.ndarray, model: ArxModel | None) -> float:
-        """Valve voltage in [0, 10] V for the angle ``y`` at ``t_k`` [rad].
+        """
+        Valve voltage in [0, 10] V for the angle ``y`` at ``t_k`` [rad].
 
         ``reference[i] = r(t_k + i·Ts)`` [rad], ``i = 0..H``; ``model`` is the current estimate
         (None while there is none: model-based laws then hold the valve's centre).
@@ -52,7 +53,8 @@ class ControlLaw(Protocol):
 
 def make_law(name: str, config: Any = None, *, fallback: GpcConfig | None = None,
              sample_time: float | None = None, **fields: Any) -> ControlLaw:
-    """Build the law ``name`` ('mvc' | 'gpc' | 'pid').
+    """
+    Build the law ``name`` ('mvc' | 'gpc' | 'pid').
 
     Parameters
     ----------
@@ -68,6 +70,7 @@ def make_law(name: str, config: Any = None, *, fallback: GpcConfig | None = None
     **fields
         Field values overriding ``config`` (e.g. ``make_law('gpc', horizon=30)``); an unknown
         field or a value out of its range raises :class:`~pam_sim.parameters.ConfigError`.
+
     """
     if name not in CONFIG_TYPES:
         raise UnknownLawError(name)

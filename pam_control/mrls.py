@@ -90,7 +90,8 @@ class EstimatorDiagnostics:
 
 
 class MrlsEstimator:
-    """Recursive ARX estimator with the paper's MRLS (eqs. 13–20) and its protections.
+    r"""
+    Recursive ARX estimator with the paper's MRLS (eqs. 13–20) and its protections.
 
     Parameters
     ----------
@@ -113,18 +114,18 @@ class MrlsEstimator:
 
     .. math::
 
-        Θ_k = Θ_{k−1} + \\frac{C_{k−1} Φ_k}{1 + ξ} ê                                (13)
+        Θ_k = Θ_{k−1} + \frac{C_{k−1} Φ_k}{1 + ξ} ê                                (13)
 
         η = ê² / λ_{k−1}                                                          (19)
 
-        φ_k = 1 / \\{1 + (1 + ρ) [\\ln(1 + ξ) + ((ν_{k−1} + 1) η / (1 + ξ + η) − 1)
-        ξ / (1 + ξ)]\\}                                                            (17)
+        φ_k = 1 / \{1 + (1 + ρ) [\ln(1 + ξ) + ((ν_{k−1} + 1) η / (1 + ξ + η) − 1)
+        ξ / (1 + ξ)]\}                                                            (17)
 
-        ε = φ_k − \\frac{1 − φ_k}{ξ}                                               (16)
+        ε = φ_k − \frac{1 − φ_k}{ξ}                                               (16)
 
-        C_k = C_{k−1} − \\frac{C_{k−1} Φ Φᵀ C_{k−1}}{ε^{-1} + ξ}                   (15)
+        C_k = C_{k−1} − \frac{C_{k−1} Φ Φᵀ C_{k−1}}{ε^{-1} + ξ}                   (15)
 
-        ν_k = φ_k (ν_{k−1} + 1), \\quad λ_k = φ_k (λ_{k−1} + ê² / (1 + ξ))         (18, 20)
+        ν_k = φ_k (ν_{k−1} + 1), \quad λ_k = φ_k (λ_{k−1} + ê² / (1 + ξ))         (18, 20)
 
     (the paper's ``ξ_{k−1}`` in eqs. 16–17 is this ``ξ``, computed with ``C_{k−1}``).
     When ``ξ = 0`` (a zero regressor) eqs. 15–20 are skipped. Eq. 15 is evaluated as
@@ -132,6 +133,7 @@ class MrlsEstimator:
     needs no division by ``ε`` and keeps ``C`` positive definite for ``φ > 0``. ``C`` stays
     exactly symmetric because it is only changed by symmetric rank-one terms and scalings;
     its trace is capped at ``max_covariance_trace``.
+
     """
 
     def __init__(self, initial_model: ArxModel, config: MrlsConfig | None = None) -> None:
@@ -208,7 +210,8 @@ class MrlsEstimator:
 
     # -- public interface ----------------------------------------------------------------------
     def update(self, y: float, u: float) -> bool:
-        """Feed one sample; return True when the parameter estimate changed.
+        """
+        Feed one sample; return True when the parameter estimate changed.
 
         A NaN, infinite or absurd (``|value| >= 1e150``) sample is counted in
         ``skipped_nonfinite``; estimation pauses until the regressor holds finite values again.
@@ -219,6 +222,7 @@ class MrlsEstimator:
             Output at ``t_k`` [rad].
         u : float
             Valve voltage applied over ``[t_{k-1}, t_k)`` [V, absolute].
+
         """
         if not (abs(y) < MAX_ABS_SAMPLE and abs(u) < MAX_ABS_SAMPLE):
             self._skipped_nonfinite += 1
@@ -245,7 +249,7 @@ class MrlsEstimator:
 
     @property
     def model(self) -> ArxModel:
-        """The current estimate as an :class:`ArxModel` (covariance included)."""
+        """Return the current estimate as an :class:`ArxModel` (covariance included)."""
         if self._model_cache is None:
             na, nb = self._na, self._nb
             theta = self._theta
@@ -257,12 +261,12 @@ class MrlsEstimator:
 
     @property
     def theta(self) -> np.ndarray:
-        """Current parameter vector ``[a1.., b1.., (c)]`` in the model's output unit."""
+        """Return the parameter vector ``[a1.., b1.., (c)]`` in the model's output unit."""
         return self._theta.copy()
 
     @property
     def covariance(self) -> np.ndarray:
-        """Current covariance ``C``."""
+        """Return the current covariance ``C``."""
         return self._covariance.copy()
 
     @property

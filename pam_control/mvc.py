@@ -38,7 +38,8 @@ class MvcConfig:
 
 
 def cancellation_problem(model: ArxModel, config: MvcConfig) -> str | None:
-    """Why MVC must not cancel ``B`` of ``model`` (a reason string), or None when it may.
+    """
+    Why MVC must not cancel ``B`` of ``model`` (a reason string), or None when it may.
 
     ``B`` in the MVC naming is ``b0 + b1 q^-1 + ...`` (our ``b1, b2, ...``; arx.py).
     """
@@ -54,7 +55,8 @@ def cancellation_problem(model: ArxModel, config: MvcConfig) -> str | None:
 
 
 class MvcLaw:
-    """Minimum variance control (eqs. 21–32) for any delay, with a GPC fallback.
+    """
+    Minimum variance control (eqs. 21–32) for any delay, with a GPC fallback.
 
     Parameters
     ----------
@@ -73,6 +75,7 @@ class MvcLaw:
     applied, saturated ones (anti-windup). The law cancels ``B``: when
     :func:`cancellation_problem` finds a zero of ``B`` on or outside the unit circle or a
     vanishing ``b0`` it uses GPC instead and reports ``fallback=True``, unless ``mvc_strict``.
+
     """
 
     name = 'mvc'

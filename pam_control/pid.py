@@ -16,8 +16,12 @@ __all__ = ['PidConfig', 'PidLaw']
 
 @dataclass(frozen=True)
 class PidConfig:
-    """PID gains in SI units (rad); defaults are DESIGN.md's 0.015 V/°, 0.005 V/(°·s),
-    0.0005 V·s/° converted by ``math.degrees`` (× 180/π)."""
+    """
+    PID gains in SI units (rad).
+
+    The defaults are DESIGN.md's 0.015 V/°, 0.005 V/(°·s), 0.0005 V·s/° converted by
+    ``math.degrees`` (× 180/π).
+    """
 
     kp: float = field(default=math.degrees(0.015), metadata=spec(
         'V/rad', 'proportional gain (0.015 V/deg)', 0.0, 1e3))
@@ -45,7 +49,8 @@ class PidConfig:
 
 
 class PidLaw:
-    """PID with a filtered derivative, back-calculation anti-windup and velocity feed-forward.
+    """
+    PID with a filtered derivative, back-calculation anti-windup and velocity feed-forward.
 
     Notes
     -----
@@ -58,6 +63,7 @@ class PidLaw:
     with ``e = r(t_k) - y(t_k)``, ``ṙ = (r(t_k + Ts) - r(t_k)) / Ts`` from the preview, and the
     derivative filter (first order, time constant ``Tf``) that ``control_toolbox`` leaves to the
     user. The model argument is ignored: this is the model-free baseline.
+
     """
 
     name = 'pid'

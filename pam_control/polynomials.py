@@ -8,7 +8,8 @@ __all__ = ['roots_inside', 'diophantine', 'polynomial_zeros']
 
 
 def roots_inside(poly: np.ndarray | list[float], radius: float = 1.0) -> bool:
-    """True when every root of ``z^n P(z^-1)`` lies strictly inside ``|z| < radius``.
+    """
+    Tell whether every root of ``z^n P(z^-1)`` lies strictly inside ``|z| < radius``.
 
     Parameters
     ----------
@@ -23,6 +24,7 @@ def roots_inside(poly: np.ndarray | list[float], radius: float = 1.0) -> bool:
     (``p_i radius^-i``): a reflection coefficient ``|k| >= 1`` means a root on or outside the
     circle. A handful of float operations for the orders used here, so the estimator's projection
     can run it on every accepted update (``numpy.roots`` costs ~30 µs).
+
     """
     coefficients = [float(v) / radius ** i for i, v in enumerate(poly)]
     if coefficients[0] == 0.0:
@@ -45,7 +47,8 @@ def polynomial_zeros(poly: np.ndarray | list[float]) -> np.ndarray:
 
 def diophantine(a: np.ndarray, steps: int, c: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Solve ``C = E A + q^-steps F`` for the ``steps``-ahead predictor.
+    """
+    Solve ``C = E A + q^-steps F`` for the ``steps``-ahead predictor.
 
     Parameters
     ----------
@@ -67,6 +70,7 @@ def diophantine(a: np.ndarray, steps: int, c: np.ndarray | None = None
     -----
     Long division of ``C`` by ``A`` for ``steps`` terms: ``E`` is the quotient, ``F`` the
     remainder shifted by ``q^steps``.
+
     """
     a = np.asarray(a, dtype=float)
     c = np.array([1.0]) if c is None else np.asarray(c, dtype=float)

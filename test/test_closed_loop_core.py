@@ -1,4 +1,5 @@
-"""The core loop on the simulated PAM joint, in plain Python: plant → MRLS → GPC (no ROS).
+"""
+The core loop on the simulated PAM joint, in plain Python: plant → MRLS → GPC (no ROS).
 
 Identification as in DESIGN.md: 20 s PRBS ±0.2 V with 50 ms bits, least squares of the
 integrator-constrained 3rd-order model. Then the issue's targets for the default self-tuning law

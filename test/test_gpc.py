@@ -41,7 +41,7 @@ def close_loop(law, model: ArxModel, reference: np.ndarray, horizon: int = 20,
                          ids=['pam_like', 'stable', 'delay3'])
 @pytest.mark.parametrize('observer', [(), (-0.8,), (-1.2, 0.36)], ids=['T1', 'T08', 'T2'])
 def test_predictor_is_exact_on_noise_free_data(model: ArxModel, observer: tuple) -> None:
-    """free response + G·Δu equals the model's own future output (any T: no noise)."""
+    """Free response + G·Δu equals the model's own future output (any T: no noise)."""
     rng = np.random.default_rng(0)
     horizon = 15
     t_poly = np.array([1.0, *observer])
@@ -68,7 +68,7 @@ def test_predictor_is_exact_on_noise_free_data(model: ArxModel, observer: tuple)
 
 @pytest.mark.parametrize('model', [PAM_LIKE, STABLE], ids=['pam_like', 'stable'])
 def test_zero_steady_state_error_under_constant_load(model: ArxModel) -> None:
-    """CARIMA's Δ gives integral action: a load (input) and an offset (output) are rejected."""
+    """Integral action from CARIMA's Δ: a load (input) and an offset (output) are rejected."""
     reference = np.full(1500, math.radians(10.0))
     schedule = DisturbanceSchedule(loads=(LoadEvent(time=5.0, torque=1.2),))
     law = make_law('gpc')

@@ -15,14 +15,14 @@ TRUE_B = (0.5, 0.3)
 
 
 def prbs(n: int, rng: np.random.Generator, amplitude: float = 1.0, bit: int = 1) -> np.ndarray:
-    """A random binary sequence of ±amplitude with bits of ``bit`` samples."""
+    """Return a random binary sequence of ±amplitude with bits of ``bit`` samples."""
     bits = rng.choice([-amplitude, amplitude], size=n // bit + 1)
     return np.repeat(bits, bit)[:n]
 
 
 def simulate(a_of_k, b_of_k, u: np.ndarray, noise: float, rng: np.random.Generator,
              delay: int = 0, offset: float = 0.0, integrator: bool = False) -> np.ndarray:
-    """The ARX difference equation (eq. 8) with equation noise; ``u`` is the deviation [V]."""
+    """Simulate the ARX equation (eq. 8) with equation noise; ``u`` is the deviation [V]."""
     n = len(u)
     y = np.zeros(n)
     z = np.zeros(n)  # the regressed signal: y, or Δy with an integrator
