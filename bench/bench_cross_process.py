@@ -11,7 +11,7 @@ gets the Ts it needs: the model file (``model.sample_time``, read by estimator a
 comes from a least-squares ARX(2,2) fit of a 10 s PRBS run of ``PamJointPlant`` at that Ts,
 ``pid.sample_time`` and the generator's ``sample_time`` are set to Ts too.
 
-An observer node in this process records ``joint_states`` (header stamp and arrival),
+An observer node (a subprocess started first, like the nodes) records ``joint_states`` (header stamp and arrival),
 ``valve_command`` and ``controller_diagnostics`` (arrival). Matching: the reference is 0, so the
 controller's diagnostics ``error = r(t_k) - y(t_k)`` is exactly ``-position`` of the sample it
 answered (noise makes every position distinct); the ``valve_command`` published in the same
@@ -93,19 +93,16 @@ class Records:
 
 
 class BenchObserver:
-    """Subscriptions of the bench's observer node; records go into the current :class:`Records`."""
+    """The observer's subscriptions on ``node``; everything goes into :attr:`records`."""
 
-    def __init__(self, domain_id: int) -> None:
-        from process_harness import Observer
+    def __init__(self, node) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, Float64MultiArray
 
-        self.observer = Observer(domain_id, name='bench_observer')
         self.records = Records()
         self._labels: dict[str, int] | None = None
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        node = self.observer.node
         node.create_subscription(JointState, 'joint_states', self._on_state, qos)
         node.create_subscription(Float64, 'valve_command', self._on_command, qos)
         node.create_subscription(Float64MultiArray, 'controller_diagnostics',
@@ -132,19 +129,69 @@ class BenchObserver:
     def _on_ping(self, message) -> None:
         self.records.pings.append((time.time_ns(), message.data))
 
-    def count_publishers(self, topic: str) -> int:
-        return self.observer.node.count_publishers(topic)
+    def save(self, path: Path) -> None:
+        """Write the records as an ``.npz`` file (ns as int64, values as float64)."""
+        r = self.records
+        np.savez(path,
+                 state_stamps=np.array([s[0] for s in r.states], dtype=np.int64),
+                 state_positions=np.array([s[1] for s in r.states], dtype=float),
+                 state_arrivals=np.array([s[2] for s in r.states], dtype=np.int64),
+                 command_arrivals=np.array([c[0] for c in r.commands], dtype=np.int64),
+                 command_values=np.array([c[1] for c in r.commands], dtype=float),
+                 diagnostic_arrivals=np.array([d[0] for d in r.diagnostics], dtype=np.int64),
+                 diagnostic_errors=np.array([d[1] for d in r.diagnostics], dtype=float),
+                 diagnostic_ages=np.array([d[2] for d in r.diagnostics], dtype=float),
+                 ping_arrivals=np.array([p[0] for p in r.pings], dtype=np.int64),
+                 ping_sent=np.array([p[1] for p in r.pings], dtype=float))
 
-    def count_subscribers(self, topic: str) -> int:
-        return self.observer.node.count_subscribers(topic)
 
-    def reset(self) -> Records:
-        """Start a fresh record set; return the old one."""
-        old, self.records = self.records, Records()
-        return old
+def load_records(path: Path) -> Records:
+    """Read what :meth:`BenchObserver.save` wrote."""
+    with np.load(path) as f:
+        return Records(
+            states=list(zip(f['state_stamps'].tolist(), f['state_positions'].tolist(),
+                            f['state_arrivals'].tolist())),
+            commands=list(zip(f['command_arrivals'].tolist(), f['command_values'].tolist())),
+            diagnostics=list(zip(f['diagnostic_arrivals'].tolist(),
+                                 f['diagnostic_errors'].tolist(),
+                                 f['diagnostic_ages'].tolist())),
+            pings=list(zip(f['ping_arrivals'].tolist(), f['ping_sent'].tolist())))
 
-    def close(self) -> None:
-        self.observer.close()
+
+def observer_process(path: Path) -> int:
+    """Subprocess mode: record until SIGINT, then save to ``path``.
+
+    Prints ``bench observer up`` once its node exists and ``bench ready <ns>`` (the arrival of
+    the first valve_command) once commands, samples and pings all arrive.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from pam_sim.ros_common import prepare_ros_environment
+
+    prepare_ros_environment()
+    rclpy.init()
+    node = rclpy.create_node('bench_observer')
+    observer = BenchObserver(node)
+    said = []
+
+    def check() -> None:
+        r = observer.records
+        if not said and r.commands and r.states and r.pings:
+            said.append(True)
+            print(f'bench ready {r.commands[0][0]}', flush=True)
+
+    node.create_timer(0.05, check)
+    print('bench observer up', flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        observer.save(path)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
 
 
 def cpu_seconds(pid: int) -> float | None:
@@ -180,6 +227,7 @@ class RunResult:
     sim_counters: str = ''
     cpu: dict[str, float] = field(default_factory=dict)   # % of one core
     error: str = ''
+    profile: str = ''
 
     @property
     def missed(self) -> int:
@@ -269,65 +317,64 @@ def wait_until(predicate, timeout: float, processes: list[ManagedProcess]) -> bo
     return predicate()
 
 
-def run_rate(rate: float, seconds: float, law: str, domain_id: int, observer: BenchObserver,
-             folder: Path, transport_env: dict[str, str]) -> RunResult:
+def run_rate(rate: float, seconds: float, law: str, domain_id: int, folder: Path,
+             transport_env: dict[str, str], profile: bool = False) -> RunResult:
     """One run of the four processes at ``rate`` Hz, measured over ``seconds``."""
     result = RunResult(rate)
     folder.mkdir(parents=True, exist_ok=True)
     setup = write_params(folder, rate, law)
     ts = 1.0 / rate
+    bench = str(Path(__file__).resolve())
+    records_path = folder / 'observer.npz'
     with ProcessHarness(folder, domain_id=domain_id) as harness:
         started: dict[str, ManagedProcess] = {}
+        # The observer is a process like the nodes, started first: an observer on a thread of
+        # this process saw late joiners only after 20-120 s (or never) on this shared machine.
+        observer = harness.start('python', bench, '--observer', str(records_path),
+                                 extra_env=transport_env)
+        if not observer.wait_for_output('bench observer up', 60.0):
+            result.error = 'observer did not start:\n' + harness.outputs()
+            return result
         for name, script in (('estimator', 'mrls_estimator'), ('controller', 'mvc_controller'),
                              ('trajectory', 'trajectory_generator')):
             files, overrides = setup[name]
             started[name] = harness.start(script, params_files=files, params=overrides,
                                           extra_env=transport_env)
-        processes = list(started.values())
-        ready = wait_until(lambda: observer.count_publishers('valve_command') >= 1
-                           and observer.count_publishers('controller_diagnostics') >= 1
-                           and observer.count_publishers('arx_params') >= 1
-                           and observer.count_publishers('reference_preview') >= 1
-                           and observer.count_subscribers('joint_states') >= 3,
-                           DISCOVERY_TIMEOUT, processes)
-        if not ready:
-            result.error = 'nodes did not come up:\n' + harness.outputs()
-            return result
-        observer.reset()
         # Both run until SIGINT: discovery time is not known in advance.
         started['joint_sim'] = harness.start('joint_sim', params={
             'mode': 'realtime', 'plant': 'pam', 'pam.sample_time': ts,
             'pam.integration_steps': integration_steps(ts)}, extra_env=transport_env)
-        started['ping'] = harness.start('python', str(Path(__file__).resolve()),
-                                        '--ping-publisher', str(3600.0),
+        started['ping'] = harness.start('python', bench, '--ping-publisher', str(3600.0),
                                         extra_env=transport_env)
-        processes = list(started.values())
-        if not wait_until(lambda: observer.records.commands and observer.records.pings,
-                          DISCOVERY_TIMEOUT, processes):
-            result.error = (f'no valve_command or ping after {DISCOVERY_TIMEOUT:g} s '
-                            f'({len(observer.records.states)} '
-                            f'joint_states, {len(observer.records.pings)} pings seen):\n'
-                            + harness.outputs() + stacks(started))
+        ready = observer.wait_for_output(r'bench ready (\d+)', DISCOVERY_TIMEOUT)
+        if not ready:
+            result.error = (f'no valve_command, joint_states and ping at the observer after '
+                            f'{DISCOVERY_TIMEOUT:g} s:\n' + harness.outputs() + stacks(started))
             return result
-        window_start = observer.records.commands[0][0] + int(WARM_UP * 1e9)
+        window_start = int(ready.group(1)) + int(WARM_UP * 1e9)
         window_end = window_start + int(seconds * 1e9)
         time.sleep(max(0.0, window_start * 1e-9 - time.time()))
         pids = {name: p.pid for name, p in started.items()}
-        pids['observer'] = os.getpid()
+        pids['observer'] = observer.pid
         cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        recorders = start_profiles(started, seconds, folder) if profile else {}
         time.sleep(max(0.0, window_end * 1e-9 - time.time()))
         cpu_after = {name: cpu_seconds(pid) for name, pid in pids.items()}
         for name in pids:
             if cpu_before[name] is not None and cpu_after[name] is not None:
                 result.cpu[name] = 100.0 * (cpu_after[name] - cpu_before[name]) / seconds
+        result.profile = summarise_profiles(recorders, folder)
+        time.sleep(0.3)
+        observer.stop(signal.SIGINT, timeout=30.0)
         sim = started['joint_sim']
         sim.stop(signal.SIGINT)
         for line in sim.output().splitlines():
             if 'stopped:' in line:     # counters since its start, warm-up included
                 result.sim_counters = line.split('stopped: ', 1)[-1].strip()
-        time.sleep(0.2)
-        records = observer.reset()
-    analyse(records, rate, window_start, window_end, result)
+    if not records_path.exists():
+        result.error = 'the observer saved no records'
+        return result
+    analyse(load_records(records_path), rate, window_start, window_end, result)
     return result
 
 
@@ -342,6 +389,57 @@ def stacks(processes: dict[str, ManagedProcess]) -> str:
             dump = subprocess.run([str(py_spy), 'dump', '--pid', str(process.pid)],
                                   capture_output=True, text=True, timeout=60)
             text += f'--- py-spy dump {name} ---\n{dump.stdout}{dump.stderr}\n'
+    return text
+
+
+def start_profiles(processes: dict[str, ManagedProcess], seconds: float,
+                   folder: Path) -> dict[str, subprocess.Popen]:
+    """``py-spy record`` (raw folded stacks, 200 Hz) of each node process for ``seconds``."""
+    py_spy = Path(sys.executable).parent / 'py-spy'
+    if not py_spy.exists():
+        print('   --profile: py-spy is not installed (pip install py-spy)')
+        return {}
+    return {name: subprocess.Popen(
+        [str(py_spy), 'record', '--pid', str(process.pid), '--duration', str(int(seconds)),
+         '--rate', '200', '--format', 'raw', '--nonblocking',
+         '--output', str(folder / f'profile_{name}.txt')],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for name, process in processes.items() if name not in ('ping',)}
+
+
+def summarise_profiles(recorders: dict[str, subprocess.Popen], folder: Path,
+                       top: int = 6) -> str:
+    """Per process: the share of samples in which each function is on the stack (top few)."""
+    text = ''
+    for name, recorder in recorders.items():
+        try:
+            recorder.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            recorder.kill()
+        path = folder / f'profile_{name}.txt'
+        if not path.exists():
+            continue
+        inclusive: dict[str, int] = {}
+        total = idle = 0
+        for line in path.read_text().splitlines():
+            stack, _, count_text = line.rpartition(' ')
+            count = int(count_text)
+            total += count
+            frames = {frame.split(' (')[0] for frame in stack.split(';')}
+            if any('wait_for_ready_callbacks' in f for f in frames):
+                idle += count
+                continue
+            for frame in frames:
+                inclusive[frame] = inclusive.get(frame, 0) + count
+        busy = max(total - idle, 1)
+        best = sorted(inclusive.items(), key=lambda item: -item[1])
+        skip = ('<module>', 'main', 'spin', 'spin_once', '_spin_once_impl', 'handler',
+                '__call__', 'await_or_execute', 'spin_until_future_complete',
+                'spin_once_until_future_complete', '_execute')
+        shown = [f'{frame} {100 * count / busy:.0f}%' for frame, count in best
+                 if frame.split('.')[-1] not in skip and not frame.startswith('process ')]
+        text += (f'   {name}: busy {100 * (total - idle) / max(total, 1):.0f}% of samples; '
+                 'of the busy ones: ' + ', '.join(shown[:top]) + '\n')
     return text
 
 
@@ -412,13 +510,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--transport', default='udp', choices=('udp', 'default'),
                         help='udp: UDPv4 only, as the test harness (immune to other sessions\' '
                              'shm clean-up); default: Fast DDS default (shared memory + UDP)')
+    parser.add_argument('--profile', default='', metavar='RATES',
+                        help='comma-separated rates at which py-spy samples every node process '
+                             'over the window and the busiest functions are printed')
+    parser.add_argument('--observer', metavar='NPZ', help=argparse.SUPPRESS)
     parser.add_argument('--ping-publisher', type=float, metavar='SECONDS',
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.ping_publisher is not None:
         return ping_publisher(args.ping_publisher)
+    if args.observer is not None:
+        return observer_process(Path(args.observer))
     seconds = 5.0 if args.quick else args.seconds
     rates = [float(r) for r in args.rates.split(',')]
+    profile_rates = {float(r) for r in args.profile.split(',') if r}
     transport = 'UDPv4' if args.transport == 'udp' else 'DEFAULT'
     domain_id = allocate_domain_id()
     folder = Path(tempfile.mkdtemp(prefix='pam_bench_xproc_'))
@@ -429,23 +534,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f'bench_cross_process: rates {rates} Hz, {seconds:g} s each, law {args.law}, '
           f'transport {transport}, domain {domain_id}, logs in {folder}, '
           f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
-    observer = BenchObserver(domain_id)
     results: list[RunResult] = []
-    try:
-        for rate in rates:
-            print(f'-- {rate:g} Hz ...', flush=True)
-            result = run_rate(rate, seconds, args.law, domain_id, observer,
-                              folder / f'rate_{rate:g}', {'FASTDDS_BUILTIN_TRANSPORTS': transport})
-            results.append(result)
-            if result.error:
-                print(result.error)
-            else:
-                print(f'   {result.samples} samples ({result.tagged} matched by the tag, the '
-                      f'rest by arrival order), missed {result.missed} '
-                      f'(unanswered {result.unanswered}, late {result.late_answers}, '
-                      f'late ticks {result.late_ticks}); joint_sim: {result.sim_counters}')
-    finally:
-        observer.close()
+    for rate in rates:
+        print(f'-- {rate:g} Hz ...', flush=True)
+        result = run_rate(rate, seconds, args.law, domain_id, folder / f'rate_{rate:g}',
+                          {'FASTDDS_BUILTIN_TRANSPORTS': transport},
+                          profile=rate in profile_rates)
+        results.append(result)
+        if result.error:
+            print(result.error)
+        else:
+            print(f'   {result.samples} samples ({result.tagged} matched by the tag, the '
+                  f'rest by arrival order), missed {result.missed} '
+                  f'(unanswered {result.unanswered}, late {result.late_answers}, '
+                  f'late ticks {result.late_ticks}); joint_sim: {result.sim_counters}')
+            print(result.profile, end='')
     print_table(results)
     print('\nloop latency: arrival of valve_command at this observer minus the joint_states '
           'header stamp (joint_sim\'s system clock, taken right before publishing), matched by '
