@@ -8,7 +8,7 @@ population per call (``vectorized``), the delay an integer (``integrality``): ov
 real poles with B solved (``Objective.mse_given_poles``, the MGA's search space) and over the
 literal coefficients in [-2, 2] (``Objective.mse``, the paper's space). Run on one core::
 
-    python bench/bench_identification.py [--seeds 5]
+    python bench/bench_identification.py [--seeds 5] [--repeats 3]
 
 Goal (issue 3): the MGA under 1 s, with DE's accuracy in less time than DE.
 """
@@ -90,21 +90,29 @@ def run_de(objective: Objective, seed: int, space: str) -> tuple[float, int, flo
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=5, help='data sets / runs per method')
-    seeds = range(parser.parse_args().seeds)
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='timed repeats per run; the fastest counts (shared machines)')
+    arguments = parser.parse_args()
+    seeds, repeats = range(arguments.seeds), max(1, arguments.repeats)
     rows: dict[str, list[tuple[float, int, float]]] = {
         'mga': [], 'ga': [], 'de': [], 'de_literal': []}
+    runs: dict[str, list[tuple[float, int, float]]] = {key: [] for key in rows}
     for seed in seeds:
         u, y = data(seed)
         objective = Objective(u, y, ModelStructure())
         best = optimum(objective)
-        for method in ('mga', 'ga'):
-            result = identify(method, u, y, seed=seed)
-            rows[method].append((result.mse / best, result.evaluations, result.seconds))
-        for space, key in (('poles', 'de'), ('literal', 'de_literal')):
-            mse, evaluations, seconds = run_de(Objective(u, y, ModelStructure()), seed, space)
-            rows[key].append((mse / best, evaluations, seconds))
+        for _ in range(repeats):  # interleaved, so that load changes hit every method alike
+            for method in ('mga', 'ga'):
+                result = identify(method, u, y, seed=seed)
+                runs[method].append((result.mse / best, result.evaluations, result.seconds))
+            for space, key in (('poles', 'de'), ('literal', 'de_literal')):
+                runs[key].append(run_de(Objective(u, y, ModelStructure()), seed, space))
+                runs[key][-1] = (runs[key][-1][0] / best, *runs[key][-1][1:])
+        for key, values in runs.items():
+            rows[key].append(min(values, key=lambda v: v[2]))
+            values.clear()
     print(f'{len(seeds)} data sets of 2000 samples (20 s at 100 Hz), paper LMS model, d = 1, '
-          '5 % output noise; one core')
+          f'5 % output noise; one core; fastest of {repeats} runs each')
     print(f'{"method":>10} {"median s":>9} {"max s":>7} {"evaluations":>11} {"eval/s":>8} '
           f'{"MSE/optimum median":>19} {"worst":>8}')
     medians = {}

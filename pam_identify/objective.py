@@ -268,6 +268,7 @@ class Objective:
         a, _, delay = self._check(a, np.zeros((np.atleast_2d(a).shape[0], 1)), delay)
         p, order, nb = a.shape[0], s.order, s.nb
         self.evaluations += p
+        end = self.y.size
         rows = nb + (1 if s.offset else 0)
         if self.criterion == 'prediction':
             basis = np.ones((p, rows, self.samples))
@@ -290,11 +291,12 @@ class Objective:
                     filtered = signal.lfilter([1.0], a_full[i], x)
                     rows_i = basis[i]
                     # row m: the filtered input delayed by 1 + d + m; row nb + k: the
-                    # impulse response delayed by k (strided views, newest lag first)
-                    rows_i[:nb] = _lagged(filtered[0], self.start - delay[i] - nb, nb,
-                                          self.samples)
-                    rows_i[nb:nb + order] = _lagged(filtered[1], self.start - order + 1, order,
-                                                    self.samples)
+                    # impulse response delayed by k
+                    first = self.start - 1 - delay[i]
+                    for m in range(nb):
+                        rows_i[m] = filtered[0, first - m:end - 1 - delay[i] - m]
+                    for k in range(order):
+                        rows_i[nb + k] = filtered[1, self.start - k:end - k]
                     if s.offset:
                         rows_i[-1] = filtered[2, self.start:]
                     gram[i] = rows_i @ rows_i.T
