@@ -220,7 +220,8 @@ class _Logger:
     def _on_state(self, message: Any) -> None:
         if len(self.times) >= self.samples:
             return
-        self.times.append(message.header.stamp.sec + message.header.stamp.nanosec / 1e9)
+        stamp = message.header.stamp
+        self.times.append((stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e9)
         self.angles.append(message.position[0] if message.position else math.nan)
         if len(self.times) >= self.samples and not self.done.done():
             self.done.set_result(True)

@@ -7,6 +7,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import rclpy
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import SetParametersResult
@@ -20,7 +21,7 @@ from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
-                                    check_config, make_trajectory, preview_times)
+                                    check_config, make_trajectory)
 from pam_sim.parameters import ConfigError, spec
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
                                 prepare_ros_environment)
@@ -126,11 +127,13 @@ class TrajectoryGeneratorNode(Node):
 
     def publish_reference(self, stamp_ns: int) -> None:
         """Publish the reference at ``t0 = stamp_ns`` and, on every n-th sample, its preview."""
-        t0 = stamp_ns / 1e9
-        with_preview = round(stamp_ns / self._ts_ns) % self.generator.preview_decimation == 0
+        sample = round(stamp_ns / self._ts_ns)
+        with_preview = sample % self.generator.preview_decimation == 0
         horizon = self.generator.preview_horizon if with_preview else 0
-        positions, velocities = self.trajectory.sample(
-            preview_times(t0, self.generator.sample_time, horizon))
+        # t_i = (k + i)·Ts from integer nanoseconds: each preview time is exactly the stamp of
+        # its sample, so a step on the grid lands on the same sample in preview and reference.
+        times = (sample + np.arange(horizon + 1)) * self._ts_ns / 1e9
+        positions, velocities = self.trajectory.sample(times)
         stamp = Time(nanoseconds=stamp_ns).to_msg()
         self._reference.header.stamp = stamp
         self._reference.position = [float(positions[0])]
@@ -148,7 +151,7 @@ class TrajectoryGeneratorNode(Node):
     def _on_joint_state(self, message: JointState) -> None:
         if self._shape.mode != 'prbs':
             return
-        t = message.header.stamp.sec + message.header.stamp.nanosec / 1e9
+        t = (message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec) / 1e9
         self.valve_publisher.publish(Float64(data=float(self.excitation.voltage(t))))
 
     def _replaced(self, parameters: list[Parameter]) -> TrajectoryConfig:

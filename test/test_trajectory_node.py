@@ -85,8 +85,9 @@ def test_reference_and_preview_on_sim_time(ros_context, spin_nodes, wait_until):
                    for p in preview.points]
         np.testing.assert_allclose(offsets, np.arange(41) * TS, atol=1e-12)
         positions = np.array([p.positions[0] for p in preview.points])
-        np.testing.assert_allclose(positions, trajectory.position(t0 + np.arange(41) * TS),
-                                   atol=1e-12)
+        # exactly r at the sample times (k0 + i) Ts, steps included
+        grid = (round(t0 / TS) + np.arange(41)) * 10_000_000 / 1e9
+        np.testing.assert_array_equal(positions, trajectory.position(grid))
         assert reference.position[0] == positions[0] and reference.velocity[0] == 0.0
     # consecutive previews agree where they overlap: they sample one function of time
     by_time = {round(_stamp(p) / TS): p for p in probe.previews}
