@@ -294,8 +294,9 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     storage, record_bag : str, bool
         rosbag2 storage plugin and whether to record at all.
     executor : {'events', 'single'}
-        rclpy's ``EventsExecutor`` (fast: ≈ 0.15 ms per step of overhead) or the
-        ``SingleThreadedExecutor`` (≈ 0.9 ms).
+        rclpy's ``EventsExecutor`` (fast: ≈ 0.15 ms per step of overhead; runs with one seed
+        were bit-identical in every test) or the ``SingleThreadedExecutor`` (≈ 0.9 ms; its
+        callback order, and so the run, can vary).
     wall_timeout : float, optional
         Give up after this many wall-clock seconds [s]; default ``60 + 10 · duration``.
     controller_overrides : mapping, optional
@@ -330,7 +331,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         raise ExperimentError(f'law must be one of {", ".join(LAWS)}, got {law!r}')
     if seed is not None:
         scenario = replace(scenario, seed=seed)
-    sample_time = 0.01
+    sample_time = float(scenario.plant.get('sample_time', 0.01))
     samples = int(round(scenario.duration / sample_time)) + 1
     timeout = wall_timeout if wall_timeout is not None else 60.0 + 10.0 * scenario.duration
     bag_path = None
