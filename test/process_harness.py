@@ -1,14 +1,15 @@
 """Run pam_manipulator console scripts as subprocesses on a domain of their own, and watch them.
 
 Every process started here gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the test's own
-``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path``, the UDPv4 transport only and
-unbuffered output captured to files. :class:`ProcessHarness` kills whatever is left at the end and removes the Fast DDS
+``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path`` and unbuffered output captured to
+files. :class:`ProcessHarness` kills whatever is left at the end and removes the Fast DDS
 shared-memory segments that appeared during the test and that no live process holds.
 :class:`Observer` is an rclpy node in the test process, on a private context spun in a thread.
 """
 
 from __future__ import annotations
 
+import fcntl
 import importlib.util
 import itertools
 import os
@@ -16,11 +17,12 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import IO, Any, Callable, Iterable
 
 import pytest
 
@@ -85,21 +87,47 @@ def _udp_ports_in_use() -> set[int]:
     return ports
 
 
-def allocate_domain_id() -> int:
-    """A ROS domain id (0–101) no participant on this machine is using, distinct per call.
+#: Domains nobody else here picks by default: the test fixtures, scripts/env.sh and the
+#: experiment runner choose 10 + pid % 90, an unset ROS_DOMAIN_ID means 0.
+PRIVATE_DOMAINS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 100)
 
-    Fast DDS binds UDP ports ``7400 + 250·id .. 7400 + 250·id + 249`` for a domain; a domain
-    none of whose ports is bound has no participant. The start point depends on the pid and a
-    counter, so two test sessions and two tests of one session pick different domains.
+
+_held_domains: dict[int, IO[str]] = {}
+
+
+def allocate_domain_id() -> int:
+    """A ROS domain id no participant on this machine is using, reserved for this process.
+
+    Taken from :data:`PRIVATE_DOMAINS`, where the other test sessions of this machine do not
+    go. A domain is skipped while any of its UDP ports (Fast DDS binds ``7400 + 250·id`` ..
+    ``+ 249``) is bound, or while another process holds its lock file
+    (``/tmp/pam_ros_domain_<id>.lock``, ``flock``); the lock is held until
+    :func:`release_domain_id` or the end of the process, so a runner that stops and restarts
+    its processes keeps its domain meanwhile.
     """
     in_use = _udp_ports_in_use()
-    start = (os.getpid() * 7 + next(_domain_counter) * 13) % 102
-    for offset in range(102):
-        domain = (start + offset) % 102
+    start = os.getpid() + next(_domain_counter)
+    for offset in range(len(PRIVATE_DOMAINS)):
+        domain = PRIVATE_DOMAINS[(start + offset) % len(PRIVATE_DOMAINS)]
         base = 7400 + 250 * domain
-        if not any(base <= port < base + 250 for port in in_use):
-            return domain
-    return start
+        if domain in _held_domains or any(base <= port < base + 250 for port in in_use):
+            continue
+        handle = open(Path(tempfile.gettempdir()) / f'pam_ros_domain_{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _held_domains[domain] = handle
+        return domain
+    raise RuntimeError(f'every domain of {PRIVATE_DOMAINS} is in use on this machine')
+
+
+def release_domain_id(domain: int) -> None:
+    """Give back a domain reserved by :func:`allocate_domain_id`."""
+    handle = _held_domains.pop(domain, None)
+    if handle is not None:
+        handle.close()
 
 
 def shm_segments() -> set[str]:
@@ -222,6 +250,7 @@ class ProcessHarness:
 
     def __init__(self, tmp_path: Path, domain_id: int | None = None) -> None:
         self.tmp_path = Path(tmp_path)
+        self._own_domain = domain_id is None
         self.domain_id = allocate_domain_id() if domain_id is None else domain_id
         self.log_dir = self.tmp_path / 'ros_log'
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -238,10 +267,6 @@ class ProcessHarness:
             'ROS_DOMAIN_ID': str(self.domain_id),
             'ROS_LOG_DIR': str(self.log_dir),
             'PYTHONUNBUFFERED': '1',
-            # UDP on loopback only: several test sessions share this machine, and a
-            # session's exit clean-up may remove shared-memory segments that processes of
-            # another session still use, which silently cuts their data path.
-            'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4',
             'PATH': f'{VENV_BIN}{os.pathsep}{env.get("PATH", "")}',
         })
         env.pop('ROS_LOCALHOST_ONLY', None)
@@ -275,8 +300,9 @@ class ProcessHarness:
 
     def outputs(self) -> str:
         """All processes' output, labelled, for assertion messages."""
-        return '\n'.join(f'--- {p.name} (pid {p.pid}, rc {p.popen.poll()}) ---\n'
-                         f'{p.output()[-3000:]}' for p in self.processes)
+        return f'(domain {self.domain_id})\n' + '\n'.join(
+            f'--- {p.name} (pid {p.pid}, rc {p.popen.poll()}) ---\n{p.output()[-3000:]}'
+            for p in self.processes)
 
     def close(self) -> None:
         for process in self.processes:
@@ -293,6 +319,8 @@ class ProcessHarness:
             except subprocess.TimeoutExpired:
                 pass
         self.removed_segments = clean_shm(self._shm_before)
+        if self._own_domain:
+            release_domain_id(self.domain_id)
 
     def __enter__(self) -> ProcessHarness:
         return self
@@ -374,6 +402,11 @@ class Observer:
         with self.lock:
             return [r for r in self.messages.get(topic, []) if r.time >= since]
 
+    def counts(self) -> dict[str, int]:
+        """Messages received so far per topic (for failure messages)."""
+        with self.lock:
+            return {topic: len(messages) for topic, messages in self.messages.items()}
+
     def count(self, topic: str, since: float = 0.0) -> int:
         return len(self.received(topic, since))
 
@@ -414,6 +447,50 @@ class Observer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _parameter_value(value: Any) -> Any:
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    if isinstance(value, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    if isinstance(value, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    if isinstance(value, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    if isinstance(value, (list, tuple)):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                              double_array_value=[float(v) for v in value])
+    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(value))
+
+
+class ParameterClient:
+    """``/<node>/set_parameters`` and ``/<node>/get_parameters`` called from the observer."""
+
+    def __init__(self, observer: Observer, node_name: str) -> None:
+        from rcl_interfaces.srv import GetParameters, SetParameters
+
+        self.observer = observer
+        self._set = observer.node.create_client(SetParameters, f'/{node_name}/set_parameters')
+        self._get = observer.node.create_client(GetParameters, f'/{node_name}/get_parameters')
+
+    def set(self, name: str, value: Any) -> tuple[bool, str]:
+        """Set one parameter; (successful, reason)."""
+        from rcl_interfaces.msg import Parameter
+        from rcl_interfaces.srv import SetParameters
+
+        request = SetParameters.Request(
+            parameters=[Parameter(name=name, value=_parameter_value(value))])
+        result = self.observer.call(self._set, request, timeout=20.0).results[0]
+        return result.successful, result.reason
+
+    def get(self, name: str) -> Any:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        response = self.observer.call(self._get, GetParameters.Request(names=[name]),
+                                      timeout=20.0)
+        return parameter_value_to_python(response.values[0])
 
 
 def stamp_seconds(message: Any) -> float:

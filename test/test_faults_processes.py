@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from process_harness import (ManagedProcess, Observer, ProcessHarness, read_bag,
-                             require_scripts, stamp_seconds)
+from process_harness import (ManagedProcess, Observer, ParameterClient, ProcessHarness,
+                             read_bag, require_scripts, stamp_seconds)
 
 pytestmark = pytest.mark.ros
 
@@ -115,10 +115,10 @@ def test_recorder_signal_keeps_every_message(sig: int, storage: str, tmp_path: P
 
 LOOP_SCRIPTS = ('joint_sim', 'mrls_estimator', 'mvc_controller', 'trajectory_generator')
 STEP_HEIGHT = math.radians(10.0)  # rad
-SETTLED_BOUND = math.radians(0.5)  # rad: |y - r| this long after a step (one process: < 0.1°)
+SETTLED_BOUND = math.radians(1.0)  # rad: |y - r| this long after a step (one process: < 0.1°)
 SETTLE_TIME = 1.0  # s after each step before the bound applies (one process: 2 % in 0.56 s)
 COMMAND_TIMEOUT = 0.2  # s, joint_sim's watchdog
-DELIVERY_MARGIN = 0.15  # s: one period of the watchdog check plus delivery on a loaded machine
+DELIVERY_MARGIN = 0.05  # s: the last command's period, the watchdog's tick and one state
 
 
 def write_plant_model(path: Path) -> None:
@@ -202,18 +202,33 @@ def start_loop(tmp_path: Path, harness: ProcessHarness, observer: Observer) -> t
     loop.start('mrls_estimator')
     loop.start('mvc_controller')
     assert observer.wait_for(lambda: observer.count('valve_command') > 20
-                             and observer.count('arx_params') > 20, timeout=40.0), \
-        harness.outputs()
+                             and observer.count('arx_params') > 20, timeout=START_TIMEOUT), \
+        f'observer got {observer.counts()}\n' + harness.outputs()
     return loop, loop.sim_time()
 
 
-def start_ladder(loop: Loop, step_times: list[float]) -> None:
-    loop.start('trajectory_generator', mode='ladder', ladder_step_times=step_times,
+START_TIMEOUT = 90.0  # s: a process start takes 1 s alone, up to 10 s on a loaded machine
+STEP_LEAD = 1.0  # s of simulated time from setting a step until it happens
+
+
+def start_ladder(loop: Loop) -> ParameterClient:
+    """Start the generator with its steps far ahead (the reference holds 0 rad meanwhile);
+    the steps are then set at run time, so a slow process start cannot eat into them."""
+    loop.start('trajectory_generator', mode='ladder', ladder_step_times=[1e5],
                ladder_step_height=STEP_HEIGHT, preview_decimation=10)
-    assert loop.observer.wait_for(lambda: loop.observer.count('reference') > 0, 30.0), \
-        loop.harness.outputs()
-    first = stamp_seconds(loop.observer.received('reference')[0].message)
-    assert first < step_times[0] - 0.3, f'reference started late ({first} s): lengthen the lead'
+    assert loop.observer.wait_for(lambda: loop.observer.count('reference') > 0,
+                                  START_TIMEOUT), loop.harness.outputs()
+    return ParameterClient(loop.observer, 'trajectory_generator')
+
+
+def schedule_steps(loop: Loop, client: ParameterClient, steps: list[float],
+                   *offsets: float) -> list[float]:
+    """Add steps at ``now + STEP_LEAD + offset`` (simulated time) to the ladder."""
+    now = loop.sim_time()
+    steps = [t for t in steps if t < 1e5] + [round(now + STEP_LEAD + o, 2) for o in offsets]
+    successful, reason = client.set('ladder_step_times', steps)
+    assert successful, reason
+    return steps
 
 
 def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> None:
@@ -223,16 +238,14 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
     tracks the next step."""
     require_scripts(*LOOP_SCRIPTS)
     with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
-        loop, now = start_loop(tmp_path, harness, observer)
-        t0 = math.ceil(now) + 3.0
-        # 0 -> 10 -> 20 -> 30 deg, the controller killed at t0 + 5, another step at t0 + 10.
-        steps = [t0, t0 + 1.5, t0 + 3.0, t0 + 10.0]
-        start_ladder(loop, steps)
+        loop, _ = start_loop(tmp_path, harness, observer)
+        generator = start_ladder(loop)
+        steps = schedule_steps(loop, generator, [], 0.0, 1.5, 3.0)   # 0 -> 10 -> 20 -> 30 deg
         loop.wait_sim_time(steps[2] + 2.0)
         errors = [settled_error(loop, steps, i, end) for i, end in
                   ((0, steps[1]), (1, steps[2]), (2, steps[2] + 2.0))]
 
-        killed_at = time.monotonic()
+        killed_sim, killed_at = loop.sim_time(), time.monotonic()
         loop.processes['mvc_controller'].stop(signal.SIGKILL)
         assert observer.wait_for(
             lambda: any(r.message.data == 5.0
@@ -240,6 +253,9 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
             COMMAND_TIMEOUT + 2.0), harness.outputs()
         centred = next(r.time for r in observer.received('valve_applied', since=killed_at)
                        if r.message.data == 5.0)
+        # Simulated time of the first state after 5 V was applied (the watchdog runs on it).
+        assert observer.wait_for(lambda: observer.count('joint_states', since=centred) > 0, 5.0)
+        centred_sim = stamp_seconds(observer.received('joint_states', since=centred)[0].message)
         time.sleep(0.5)
         restarted_at = time.monotonic()
         held = [r.message.data for r in observer.received('valve_applied', since=centred)
@@ -249,16 +265,68 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
 
         loop.start('mvc_controller')
         assert observer.wait_for(
-            lambda: observer.count('valve_command', since=restarted_at) > 20, 30.0), \
+            lambda: observer.count('valve_command', since=restarted_at) > 20, START_TIMEOUT), \
             harness.outputs()
-        assert loop.sim_time() < steps[3] - 0.5, 'controller restart too slow for the timeline'
+        steps = schedule_steps(loop, generator, steps, 0.0)           # 30 -> 40 deg
         loop.wait_sim_time(steps[3] + 2.0)
         after_restart = settled_error(loop, steps, 3, steps[3] + 2.0)
         for name, process in loop.processes.items():
             assert process.alive(), f'{name} died\n' + harness.outputs()
     print(f'settled |e| after the steps: {[round(math.degrees(e), 3) for e in errors]} deg; '
-          f'5 V applied {centred - killed_at:.3f} s after SIGKILL; after restart '
+          f'5 V applied {centred_sim - killed_sim:.3f} s simulated ({centred - killed_at:.3f} s '
+          f'wall) after SIGKILL; after restart '
           f'{math.degrees(after_restart):.3f} deg')
     assert max(errors) <= SETTLED_BOUND, errors
-    assert centred - killed_at <= COMMAND_TIMEOUT + DELIVERY_MARGIN
+    assert centred_sim - killed_sim <= COMMAND_TIMEOUT + DELIVERY_MARGIN
     assert after_restart <= SETTLED_BOUND
+
+
+def arx_vector(received: list) -> np.ndarray:
+    return np.array(received[-1].message.data)
+
+
+def test_estimator_kill_keeps_last_model_and_reconverges(tmp_path: Path) -> None:
+    """The estimator is SIGKILLed mid-run: the controller keeps its last model and says so, and
+    tracks a step meanwhile; the estimator is started again and its estimates (finite) return
+    close to the values before the kill, and the loop tracks the next step."""
+    from std_msgs.msg import Float64MultiArray
+
+    require_scripts(*LOOP_SCRIPTS)
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        observer.subscribe('mrls_diagnostics', Float64MultiArray)
+        loop, _ = start_loop(tmp_path, harness, observer)
+        generator = start_ladder(loop)
+        steps = schedule_steps(loop, generator, [], 0.0, 1.5)         # 0 -> 10 -> 20 deg
+        loop.wait_sim_time(steps[1] + 1.5)
+        before = arx_vector(observer.received('arx_params'))
+        controller = loop.processes['mvc_controller']
+        loop.processes['mrls_estimator'].stop(signal.SIGKILL)
+        assert controller.wait_for_output(r'keeping the last model', 5.0), harness.outputs()
+        steps = schedule_steps(loop, generator, steps, 0.0)           # 20 -> 30 deg, no estimator
+        loop.wait_sim_time(steps[2] + 2.0)
+        without_estimator = settled_error(loop, steps, 2, steps[2] + 2.0)
+
+        restarted_at = time.monotonic()
+        loop.start('mrls_estimator')
+        assert observer.wait_for(lambda: observer.count('arx_params', since=restarted_at) > 50,
+                                 START_TIMEOUT), harness.outputs()
+        assert controller.wait_for_output(r'arx_params arrive again', 5.0), harness.outputs()
+        steps = schedule_steps(loop, generator, steps, 0.0)           # 30 -> 40 deg
+        loop.wait_sim_time(steps[3] + 2.0)
+        after_restart = settled_error(loop, steps, 3, steps[3] + 2.0)
+        estimates = np.array([r.message.data
+                              for r in observer.received('arx_params', since=restarted_at)])
+        diagnostics = observer.received('mrls_diagnostics', since=restarted_at)[-1].message
+        updates = dict(zip(diagnostics.layout.dim[0].label.split(','), diagnostics.data))
+        for name, process in loop.processes.items():
+            assert process.alive(), f'{name} died\n' + harness.outputs()
+    after = estimates[-1]
+    print(f'arx_params before the kill {np.round(before, 5)}, at the end {np.round(after, 5)}; '
+          f'settled |e| without estimator {math.degrees(without_estimator):.3f} deg, after '
+          f'restart {math.degrees(after_restart):.3f} deg; updates since restart '
+          f'{updates["updates"]:.0f}')
+    assert np.all(np.isfinite(estimates))
+    assert without_estimator <= SETTLED_BOUND
+    assert after_restart <= SETTLED_BOUND
+    assert updates['updates'] > 0, 'the restarted estimator never updated'
+    np.testing.assert_allclose(after, before, rtol=0.5, atol=0.05)

@@ -14,50 +14,9 @@ from typing import Any
 
 import pytest
 
-from process_harness import Observer, ProcessHarness, require_scripts
+from process_harness import Observer, ParameterClient, ProcessHarness, require_scripts
 
 pytestmark = pytest.mark.ros
-
-
-def _parameter_value(value: Any) -> Any:
-    from rcl_interfaces.msg import ParameterType, ParameterValue
-
-    if isinstance(value, bool):
-        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
-    if isinstance(value, int):
-        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
-    if isinstance(value, float):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
-    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(value))
-
-
-class ParameterClient:
-    """``/<node>/set_parameters`` and ``/<node>/get_parameters`` called from the observer."""
-
-    def __init__(self, observer: Observer, node_name: str) -> None:
-        from rcl_interfaces.srv import GetParameters, SetParameters
-
-        self.observer = observer
-        self._set = observer.node.create_client(SetParameters, f'/{node_name}/set_parameters')
-        self._get = observer.node.create_client(GetParameters, f'/{node_name}/get_parameters')
-
-    def set(self, name: str, value: Any) -> tuple[bool, str]:
-        """Set one parameter; (successful, reason)."""
-        from rcl_interfaces.msg import Parameter
-        from rcl_interfaces.srv import SetParameters
-
-        request = SetParameters.Request(
-            parameters=[Parameter(name=name, value=_parameter_value(value))])
-        result = self.observer.call(self._set, request, timeout=20.0).results[0]
-        return result.successful, result.reason
-
-    def get(self, name: str) -> Any:
-        from rcl_interfaces.srv import GetParameters
-        from rclpy.parameter import parameter_value_to_python
-
-        response = self.observer.call(self._get, GetParameters.Request(names=[name]),
-                                      timeout=20.0)
-        return parameter_value_to_python(response.values[0])
 
 
 def check_refused(client: ParameterClient, name: str, bad_values: list[Any]) -> None:
