@@ -150,3 +150,82 @@ def test_estimator_survives_garbage(tmp_path: Path) -> None:
     output = estimator.output()
     assert 'dropped joint_states' in output and 'dropped non-finite valve_applied' in output
     assert output.count('dropped joint_states') < len(bad_states), 'warnings not throttled'
+
+
+def test_joint_sim_survives_garbage_commands(tmp_path: Path) -> None:
+    """NaN/±inf commands are ignored, huge and out-of-range ones saturated: valve_applied stays
+    finite in [0, 10] V, the simulator keeps publishing, and its warnings name what it did."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    require_scripts('joint_sim')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        simulator = harness.start('joint_sim', params={'mode': 'realtime'})
+        observer.subscribe('valve_applied', Float64)
+        observer.subscribe('joint_states', JointState)
+        commands = observer.publisher('valve_command', Float64)
+        assert wait_matched(observer, [commands], ['/joint_states'], timeout=60.0), \
+            harness.outputs()
+        run_feed(lambda k: commands.publish(Float64(data=6.0)), 20)
+        garbage = [*BAD_NUMBERS, -3.0, 12.0]
+        for value in garbage:
+            commands.publish(Float64(data=value))
+            time.sleep(0.02)
+        after = time.monotonic()
+        assert still_publishing(observer, 'joint_states', after, count=20), harness.outputs()
+        assert simulator.alive(), harness.outputs()
+        applied = [r.message.data for r in observer.received('valve_applied')]
+    assert applied and all(math.isfinite(v) and 0.0 <= v <= 10.0 for v in applied), \
+        sorted(set(applied))
+    assert 10.0 in applied and 0.0 in applied, 'huge commands were not saturated'
+    output = simulator.output()
+    assert 'ignored non-finite valve_command' in output
+    assert 'saturated' in output
+    assert output.count('ignored non-finite valve_command') < 3, 'warnings not throttled'
+
+
+def test_controller_survives_garbage(tmp_path: Path) -> None:
+    """Garbage joint_states, reference, reference_preview and arx_params: the controller keeps
+    commanding, every valve_command is finite in [0, 10] V, and the drops are counted
+    (controller_diagnostics) and warned."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory
+
+    require_scripts('mvc_controller')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        controller = harness.start('mvc_controller', params={'law': 'pid'})
+        observer.subscribe('valve_command', Float64)
+        observer.subscribe('controller_diagnostics', Float64MultiArray)
+        states = observer.publisher('joint_states', JointState)
+        reference = observer.publisher('reference', JointState)
+        preview = observer.publisher('reference_preview', JointTrajectory)
+        models = observer.publisher('arx_params', Float64MultiArray)
+        assert wait_matched(observer, [states, reference, preview, models],
+                            ['/valve_command'], timeout=60.0), harness.outputs()
+
+        def good(k: int) -> None:
+            stamp = 100.0 + 0.01 * k
+            reference.publish(joint_state(0.1, stamp))
+            states.publish(joint_state(0.05 * math.sin(0.1 * k), stamp))
+
+        run_feed(good, 20)
+        bad_states = bad_joint_states(100.25)
+        publish_all(states, bad_states)
+        publish_all(reference, bad_joint_states(100.25))
+        publish_all(preview, bad_previews(100))
+        publish_all(models, bad_arx_params())
+        states.publish(joint_state(1e300, 100.30))      # finite but absurd: output must stay sane
+        after = time.monotonic()
+        run_feed(lambda k: good(k + 40), 30)
+        assert still_publishing(observer, 'valve_command', after, count=10), harness.outputs()
+        assert controller.alive(), harness.outputs()
+        voltages = [r.message.data for r in observer.received('valve_command')]
+        last = observer.received('controller_diagnostics')[-1].message
+        counters = dict(zip(last.layout.dim[0].label.split(','), last.data))
+    assert all(math.isfinite(v) and 0.0 <= v <= 10.0 for v in voltages), sorted(set(voltages))
+    assert counters['dropped_messages'] >= len(bad_states) - 2, counters
+    assert counters['rejected_models'] >= 5, counters
+    output = controller.output()
+    for text in ('dropped joint_states', 'dropped reference', 'rejected arx_params'):
+        assert text in output, text
