@@ -129,3 +129,37 @@ def ros_subprocess_env(tmp_path) -> Iterator[dict]:
         if fastdds.exists():
             subprocess.run([str(fastdds), 'shm', 'clean'], env=env, timeout=30,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+
+
+@pytest.fixture
+def isolated_ros(ros_subprocess_env) -> Iterator[object]:
+    """A ROS domain of this test's own: an rclpy context in it and a subprocess environment.
+
+    For tests that pair in-process nodes with console-script subprocesses: a participant of an
+    earlier test's subprocess, still within its discovery lease, cannot match here. Yields an
+    object with ``context``, ``env``, ``domain_id`` and ``spin(*nodes) -> Spinner``.
+    """
+    from types import SimpleNamespace
+
+    import rclpy
+    from rclpy.context import Context
+
+    from process_harness import allocate_domain_id
+
+    domain_id = allocate_domain_id()
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    spinners: list[Spinner] = []
+
+    def spin(*nodes) -> Spinner:
+        spinners.append(Spinner(context, nodes))
+        return spinners[-1]
+
+    try:
+        yield SimpleNamespace(context=context, domain_id=domain_id, spin=spin,
+                              env=dict(ros_subprocess_env, ROS_DOMAIN_ID=str(domain_id)))
+    finally:
+        for spinner in spinners:
+            spinner.stop()
+        if context.ok():
+            rclpy.shutdown(context=context)

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
@@ -119,13 +120,13 @@ def start_recorder(env: dict, bag: Path, storage: str, *params: str) -> subproce
 @pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'mcap'),
                                           (signal.SIGINT, 'sqlite3'),
                                           (signal.SIGTERM, 'sqlite3')])
-def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, ros_context, spin_nodes,
-                                            wait_until, ros_subprocess_env):
+def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, isolated_ros, wait_until):
     import rclpy
 
     bag = tmp_path / 'bag'
+    ros_context = isolated_ros.context
     # valve_command with its type given; joint_states discovered from the graph.
-    process = start_recorder(ros_subprocess_env, bag, storage, 'topics:=[valve_command]',
+    process = start_recorder(isolated_ros.env, bag, storage, 'topics:=[valve_command]',
                              'types:=[std_msgs/msg/Float64]', 'optional_topics:=[joint_states]',
                              'discovery_period:=0.05')
     try:
@@ -135,7 +136,7 @@ def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, ros_context,
         seen = []
         witness = rclpy.create_node('witness', context=ros_context)
         witness.create_subscription(Float64, 'valve_command', lambda m: seen.append(m.data), QOS)
-        spin_nodes(source, witness)
+        isolated_ros.spin(source, witness)
         assert wait_until(lambda: commands.get_subscription_count() == 2
                           and states.get_subscription_count() == 1, timeout=20.0), \
             'the recorder subprocess never subscribed'
@@ -143,14 +144,20 @@ def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, ros_context,
         for k in range(count):
             commands.publish(Float64(data=float(k)))
             states.publish(joint_state(k))
+            time.sleep(0.001)      # ~1 kHz, ten times the loop's rate
         assert wait_until(lambda: len(seen) == count)
-        time.sleep(0.5)  # the recorder is a peer of the witness: let it take the last ones
+        # Every reliable reader (the recorder too) has acknowledged every message; then give
+        # its executor a moment to take them from the reader's history.
+        for publisher in (commands, states):
+            assert publisher.wait_for_all_acked(Duration(seconds=20.0))
+        time.sleep(0.5)
         process.send_signal(sig)
         _, stderr = process.communicate(timeout=20.0)
-    finally:
+    except BaseException:
         if process.poll() is None:
             process.kill()
-            process.communicate()
+        print('recorder stderr:', process.communicate()[1])    # shown with the failure
+        raise
     assert process.returncode == 0, stderr
     assert 'closed: 400 message(s)' in stderr
     recorded = read_bag(bag)
@@ -171,3 +178,50 @@ def test_subprocess_bad_parameter_exits_2_with_one_line(param, reason, tmp_path,
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and reason in lines[0], stderr
     assert not (tmp_path / 'bag').exists()
+
+
+def test_lockstep_run_recorded_on_simulated_time(tmp_path, ros_context, spin_nodes,
+                                                 wait_until):
+    """A lockstep PRBS-like run: every sample and valve value is in the bag, on sim time."""
+    import rclpy
+
+    from pam_sim.joint_sim_node import JointSimNode
+
+    ts_ns = 10_000_000
+    recorder = BagRecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')), Parameter('use_sim_time', value=True),
+        Parameter('types', value=['sensor_msgs/msg/JointState', 'std_msgs/msg/Float64',
+                                  'std_msgs/msg/Float64', 'sensor_msgs/msg/JointState',
+                                  'std_msgs/msg/Float64MultiArray'])])
+    # start_subscribers 2: the responder and the recorder both see sample 0.
+    sim = JointSimNode(context=ros_context, parameter_overrides=[
+        Parameter('mode', value='lockstep'), Parameter('duration', value=0.5),
+        Parameter('start_subscribers', value=2)])
+    responder = rclpy.create_node('responder', context=ros_context)
+    command = responder.create_publisher(Float64, 'valve_command', QOS)
+    voltages = [5.0 + (0.2 if (k // 5) % 2 else -0.2) for k in range(50)]
+
+    def answer(message: JointState) -> None:
+        k = round((message.header.stamp.sec * 10**9 + message.header.stamp.nanosec) / ts_ns)
+        command.publish(Float64(data=voltages[k] if k < 50 else 5.0))
+
+    responder.create_subscription(JointState, 'joint_states', answer, QOS)
+    spin_nodes(recorder, sim, responder)
+    assert wait_until(lambda: sim.finished, timeout=30.0), sim.counters_line()
+    assert wait_until(lambda: recorder.message_count.get('/valve_applied') == 50
+                      and recorder.message_count.get('/joint_states') == 51
+                      and recorder.message_count.get('/valve_command') == 51)
+    recorder.close()
+    bag = read_bag(tmp_path / 'bag')
+    assert sim.counters['lockstep_timeouts'] == 0
+    stamps = [stamp_ns_of(m) for _, m in bag['/joint_states']]
+    assert stamps == [k * ts_ns for k in range(51)]
+    # log times are simulated time: at most one period behind the sample's own stamp
+    for log_time, message in bag['/joint_states']:
+        assert 0 <= stamp_ns_of(message) - log_time <= ts_ns
+    assert [m.data for _, m in bag['/valve_applied']] == voltages
+    assert [m.data for _, m in bag['/valve_command']] == voltages + [5.0]
+
+
+def stamp_ns_of(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
