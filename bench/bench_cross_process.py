@@ -1,7 +1,9 @@
 """Cross-process loop latency and the highest loop rate of the four node processes, beside a ping.
 
 Run: ``.venv/bin/python bench/bench_cross_process.py [--quick] [--seconds 60]
-[--rates 100,250,500,750,1000] [--law gpc] [--transport udp|default]``.
+[--rates 100,250,500,750,1000] [--law gpc] [--transport udp|default] [--profile 500]``
+(``--quick``: 5 s per rate; ``--profile RATES``: py-spy samples the nodes at those rates and the
+busiest functions of each are printed; ``pip install py-spy``).
 
 Each rate is one run of the four console scripts from ``.venv/bin`` as separate processes:
 ``joint_sim`` (``mode: realtime``, PAM plant, ``pam.sample_time`` = Ts, RK4 sub-steps of about
@@ -11,8 +13,10 @@ gets the Ts it needs: the model file (``model.sample_time``, read by estimator a
 comes from a least-squares ARX(2,2) fit of a 10 s PRBS run of ``PamJointPlant`` at that Ts,
 ``pid.sample_time`` and the generator's ``sample_time`` are set to Ts too.
 
-An observer node (a subprocess started first, like the nodes) records ``joint_states`` (header stamp and arrival),
-``valve_command`` and ``controller_diagnostics`` (arrival). Matching: the reference is 0, so the
+An observer node (a subprocess started first, like the nodes: an observer on a thread of the
+bench process discovered late joiners only after 20-120 s here, or never) records
+``joint_states`` (header stamp and arrival), ``valve_command`` and ``controller_diagnostics``
+(arrival), and saves them on SIGINT. Matching: the reference is 0, so the
 controller's diagnostics ``error = r(t_k) - y(t_k)`` is exactly ``-position`` of the sample it
 answered (noise makes every position distinct); the ``valve_command`` published in the same
 callback is the one whose arrival is nearest that diagnostics message (within Ts/2); a sample
@@ -317,12 +321,17 @@ def wait_until(predicate, timeout: float, processes: list[ManagedProcess]) -> bo
     return predicate()
 
 
-def run_rate(rate: float, seconds: float, law: str, domain_id: int, folder: Path,
+def run_rate(rate: float, seconds: float, law: str, folder: Path,
              transport_env: dict[str, str], profile: bool = False) -> RunResult:
     """One run of the four processes at ``rate`` Hz, measured over ``seconds``."""
     result = RunResult(rate)
     folder.mkdir(parents=True, exist_ok=True)
     setup = write_params(folder, rate, law)
+    # A domain no participant uses, chosen right before ours bind their ports: other sessions
+    # on this machine start ROS processes too, and participants of theirs in our domain take
+    # the low participant ids, beyond which loopback discovery (initial peers) does not reach.
+    domain_id = allocate_domain_id()
+    print(f'   domain {domain_id}', flush=True)
     ts = 1.0 / rate
     bench = str(Path(__file__).resolve())
     records_path = folder / 'observer.npz'
@@ -525,19 +534,18 @@ def main(argv: list[str] | None = None) -> int:
     rates = [float(r) for r in args.rates.split(',')]
     profile_rates = {float(r) for r in args.profile.split(',') if r}
     transport = 'UDPv4' if args.transport == 'udp' else 'DEFAULT'
-    domain_id = allocate_domain_id()
     folder = Path(tempfile.mkdtemp(prefix='pam_bench_xproc_'))
     os.environ.update({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-                       'ROS_DOMAIN_ID': str(domain_id), 'ROS_LOG_DIR': str(folder / 'ros_log'),
+                       'ROS_LOG_DIR': str(folder / 'ros_log'),
                        'FASTDDS_BUILTIN_TRANSPORTS': transport})
     os.environ.pop('ROS_LOCALHOST_ONLY', None)
     print(f'bench_cross_process: rates {rates} Hz, {seconds:g} s each, law {args.law}, '
-          f'transport {transport}, domain {domain_id}, logs in {folder}, '
+          f'transport {transport}, logs in {folder}, '
           f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
     results: list[RunResult] = []
     for rate in rates:
         print(f'-- {rate:g} Hz ...', flush=True)
-        result = run_rate(rate, seconds, args.law, domain_id, folder / f'rate_{rate:g}',
+        result = run_rate(rate, seconds, args.law, folder / f'rate_{rate:g}',
                           {'FASTDDS_BUILTIN_TRANSPORTS': transport},
                           profile=rate in profile_rates)
         results.append(result)
