@@ -208,6 +208,7 @@ def test_corrupted_bags_fail_cleanly(corrupted: list[tuple[Case, Path]], tmp_pat
           f"{len(outcomes['identified'])} identified (byte flips that left a valid bag: "
           f"{outcomes['identified']})")
 
+
 def test_corrupted_bags_as_processes(corrupted: list[tuple[Case, Path]],
                                      tmp_path: Path) -> None:
     require_scripts('pam_identify')
