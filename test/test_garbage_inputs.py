@@ -229,3 +229,26 @@ def test_controller_survives_garbage(tmp_path: Path) -> None:
     output = controller.output()
     for text in ('dropped joint_states', 'dropped reference', 'rejected arx_params'):
         assert text in output, text
+
+
+def test_trajectory_generator_prbs_survives_garbage(tmp_path: Path) -> None:
+    """In prbs mode the generator answers each joint_states with a command: garbage states
+    (empty, wrong joint, NaN, stamps backwards) never kill it or push the valve out of range."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    require_scripts('trajectory_generator')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        generator = harness.start('trajectory_generator', params={'mode': 'prbs'})
+        observer.subscribe('valve_command', Float64)
+        states = observer.publisher('joint_states', JointState)
+        assert wait_matched(observer, [states], ['/valve_command'], timeout=60.0), \
+            harness.outputs()
+        run_feed(lambda k: states.publish(joint_state(0.0, 100.0 + 0.01 * k)), 20)
+        publish_all(states, bad_joint_states(100.25))
+        after = time.monotonic()
+        run_feed(lambda k: states.publish(joint_state(0.0, 101.0 + 0.01 * k)), 20)
+        assert still_publishing(observer, 'valve_command', after, count=10), harness.outputs()
+        assert generator.alive(), harness.outputs()
+        voltages = [r.message.data for r in observer.received('valve_command')]
+    assert all(math.isfinite(v) and 4.7 <= v <= 5.3 for v in voltages), sorted(set(voltages))

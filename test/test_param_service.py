@@ -140,13 +140,16 @@ def test_controller_gains_at_run_time(tmp_path: Path) -> None:
 
 def test_joint_sim_parameters_at_run_time(tmp_path: Path) -> None:
     """A lower supply pressure set at run time lowers the muscle pressures (plant rebuilt at its
-    new centre equilibrium); Ts <= 0, a non-positive timeout, negative inertia are refused."""
+    new centre equilibrium), a permanent load shows on load_torque; Ts <= 0, a non-positive
+    timeout, negative inertia are refused."""
     from sensor_msgs.msg import FluidPressure
+    from std_msgs.msg import Float64
 
     require_scripts('joint_sim')
     with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
         simulator = harness.start('joint_sim', params={'mode': 'realtime'})
         observer.subscribe('muscle_pressure/agonist', FluidPressure)
+        observer.subscribe('load_torque', Float64)
         client = ParameterClient(observer, 'joint_sim')
         assert observer.wait_for_messages('muscle_pressure/agonist', 5, timeout=20.0), \
             harness.outputs()
@@ -160,6 +163,15 @@ def test_joint_sim_parameters_at_run_time(tmp_path: Path) -> None:
                                           since=changed), harness.outputs()
         after = observer.received('muscle_pressure/agonist')[-1].message.fluid_pressure
         assert after < before - 20000.0, (before, after)
+
+        # A disturbance.* change once made joint_sim exit (uninitialised array parameters).
+        successful, reason = client.set('disturbance.permanent_load', 0.5)
+        assert successful, reason
+        assert client.get('disturbance.permanent_load') == pytest.approx(0.5)
+        loaded = time.monotonic()
+        assert observer.wait_for_messages('load_torque', 5, timeout=10.0, since=loaded), \
+            harness.outputs()
+        assert observer.received('load_torque')[-1].message.data == pytest.approx(0.5)
 
         check_refused(client, 'pam.sample_time', [0.0, -0.01])
         check_refused(client, 'command_timeout', [0.0, -1.0])
