@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import queue
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -230,10 +231,10 @@ class BagRecorderNode(Node):
             f'{topic}={count}' for topic, count in counts.items())
         if self._writer.error:
             line += f'; writing failed: {self._writer.error}'
-        # The context may be shut down already: then the line goes to stderr directly.
-        if self.context.ok():
+        # Not context.ok() here: on shutdown this runs with the context's lock held.
+        try:
             self.get_logger().info(line)
-        else:
+        except Exception:  # noqa: BLE001 - logging torn down already: stderr then
             print(f'[bag_recorder] {line}', file=sys.stderr)
 
     def destroy_node(self) -> None:
@@ -245,6 +246,10 @@ class BagRecorderNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
     prepare_ros_environment()
+    # rclpy's SIGINT handler shuts the context down (the bag closes, spin raises
+    # ExternalShutdownException) and then calls the previous handler: make that a no-op, so
+    # no KeyboardInterrupt can land in the middle of closing the bag.
+    signal.signal(signal.SIGINT, lambda *_: None)
     rclpy.init(args=args)
     node = None
     try:

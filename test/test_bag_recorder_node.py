@@ -17,6 +17,7 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from conftest import Spinner
 from pam_identify.bag_recorder_node import BagRecorderNode
 
 pytestmark = pytest.mark.ros
@@ -225,3 +226,29 @@ def test_lockstep_run_recorded_on_simulated_time(tmp_path, ros_context, spin_nod
 
 def stamp_ns_of(message) -> int:
     return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+
+
+def test_context_shutdown_closes_the_bag(tmp_path, wait_until):
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    recorder = BagRecorderNode(context=context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')), Parameter('storage', value='sqlite3'),
+        Parameter('topics', value=['valve_command']),
+        Parameter('types', value=['std_msgs/msg/Float64'])])
+    source = rclpy.create_node('source', context=context)
+    commands = source.create_publisher(Float64, 'valve_command', QOS)
+    spinner = Spinner(context, (recorder, source))
+    try:
+        assert wait_until(lambda: commands.get_subscription_count() == 1)
+        for k in range(50):
+            commands.publish(Float64(data=float(k)))
+        assert wait_until(lambda: recorder.message_count['/valve_command'] == 50)
+        rclpy.shutdown(context=context)           # as a launch system or a runner would
+        assert recorder.closed
+    finally:
+        spinner.stop()
+    assert [m.data for _, m in read_bag(tmp_path / 'bag')['/valve_command']] == \
+        [float(k) for k in range(50)]
