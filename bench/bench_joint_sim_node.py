@@ -1,4 +1,5 @@
-"""Benchmark joint_sim: realtime period statistics and lockstep step rate, beside the plant core.
+"""
+Benchmark joint_sim: realtime period statistics and lockstep step rate, beside the plant core.
 
     python bench/bench_joint_sim_node.py [--seconds 5] [--lockstep-seconds 10]
 
@@ -19,7 +20,7 @@ from pam_sim.ros_common import prepare_ros_environment
 
 
 def plant_core_rate(plant_kind: str, seconds: float) -> tuple[float, float]:
-    """Simulated seconds per wall second of the core alone, and wall time per step [s]."""
+    """Measure simulated seconds per wall second of the core alone, and wall time per step [s]."""
     from pam_sim.arx_plant import ArxPlant, ArxPlantParams
     from pam_sim.plant import PamJointParams, PamJointPlant
 
@@ -49,7 +50,7 @@ def spin_in_thread(executor) -> threading.Thread:
 
 
 def realtime_run(seconds: float) -> dict[str, float]:
-    """Period statistics of joint_states seen by a subscriber on its own executor thread."""
+    """Measure the period of joint_states seen by a subscriber on its own executor thread."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -97,7 +98,7 @@ def realtime_run(seconds: float) -> dict[str, float]:
 
 
 def lockstep_run(seconds: float) -> dict[str, float]:
-    """Steps per second of joint_sim in lockstep against a responder on the same executor."""
+    """Measure steps per second of joint_sim in lockstep against an in-process responder."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor

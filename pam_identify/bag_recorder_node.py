@@ -50,7 +50,8 @@ def _message_class(type_name: str) -> Any:
 
 
 class BagWriterThread:
-    """A rosbags ``Writer`` owned by one thread, fed through a queue.
+    """
+    A rosbags ``Writer`` owned by one thread, fed through a queue.
 
     The sqlite3 storage may only be used from the thread that opened it, and the executor
     calling the subscriptions is not necessarily the thread that built the node; a writer
@@ -75,12 +76,15 @@ class BagWriterThread:
 
     @property
     def closed(self) -> bool:
+        """Tell whether :meth:`close` has run."""
         return self._closed
 
     def add_connection(self, topic: str, type_name: str) -> None:
+        """Queue a new topic ``topic`` of message type ``type_name`` (pkg/msg/Name)."""
         self._queue.put(('add', topic, type_name))
 
     def write(self, topic: str, stamp_ns: int, data: bytes) -> None:
+        """Queue one CDR message of ``topic`` logged at ``stamp_ns`` [ns]."""
         if not self._closed:
             self._queue.put(('write', topic, stamp_ns, data))
 
@@ -125,7 +129,8 @@ class BagWriterThread:
 
 
 class BagRecorderNode(Node):
-    """Record ``topics`` (and ``optional_topics`` when published) into the bag ``output``.
+    """
+    Record ``topics`` (and ``optional_topics`` when published) into the bag ``output``.
 
     Subscriptions are raw (the CDR bytes are written as they arrive), reliable, and the log
     time of each message is this node's clock (simulation time under ``use_sim_time``). A
@@ -139,6 +144,7 @@ class BagRecorderNode(Node):
         Messages written so far, per resolved topic name.
     bag_path : pathlib.Path
         The bag directory.
+
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -195,7 +201,7 @@ class BagRecorderNode(Node):
 
     @property
     def closed(self) -> bool:
-        """True once the bag has been closed (no more messages are written)."""
+        """Tell whether the bag is complete: no more messages are written to it."""
         return self._writer.closed
 
     @property

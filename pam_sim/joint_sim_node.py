@@ -131,7 +131,8 @@ def _stamp(nanoseconds: int) -> TimeMsg:
 
 
 class JointSimNode(Node):
-    """Simulate the joint and publish it as in msg_conventions.md ("Topics", "Timing").
+    """
+    Simulate the joint and publish it as in msg_conventions.md ("Topics", "Timing").
 
     Attributes
     ----------
@@ -148,6 +149,7 @@ class JointSimNode(Node):
         The last published sample.
     applied_voltage : float
         The voltage held over the current period [V].
+
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -312,12 +314,12 @@ class JointSimNode(Node):
 
     @property
     def settings(self) -> JointSimSettings:
-        """The node settings in force."""
+        """Return the node settings in force."""
         return self._config.settings
 
     @property
     def plant(self) -> Plant:
-        """The plant being simulated (rebuilt when a plant parameter changes)."""
+        """Return the plant being simulated (rebuilt when a plant parameter changes)."""
         return self._plant
 
     # -- time ------------------------------------------------------------------------------
@@ -412,7 +414,7 @@ class JointSimNode(Node):
                                + self.counters_line())
 
     def counters_line(self) -> str:
-        """The counters as one ``name=value`` line (logged at the end of a run)."""
+        """Return the counters as one ``name=value`` line (logged at the end of a run)."""
         return ' '.join(f'{name}={value}' for name, value in self.counters.items())
 
     def _check_watchdog(self) -> bool:

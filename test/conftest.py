@@ -19,7 +19,7 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 @pytest.fixture
 def ros_context() -> Iterator[object]:
-    """A fresh rclpy context for one test, shut down afterwards (nothing left spinning)."""
+    """Yield a fresh rclpy context for one test, shut down afterwards (nothing left spinning)."""
     import rclpy
     from rclpy.context import Context
 
@@ -69,7 +69,8 @@ class Spinner:
 
 @pytest.fixture
 def spin_nodes(ros_context) -> Iterator[object]:
-    """``spin_nodes(*nodes)`` spins nodes in a thread and returns a :class:`Spinner`.
+    """
+    Spin nodes in a thread; the fixture is a function of the nodes returning a Spinner.
 
     At teardown every spinner still running is stopped (executor shut down, thread joined,
     nodes destroyed) before ``ros_context`` shuts the context down.
@@ -90,7 +91,7 @@ def spin_nodes(ros_context) -> Iterator[object]:
 
 @pytest.fixture
 def wait_until():
-    """``wait_until(predicate, timeout=10.0)``: poll until it holds; return whether it did."""
+    """Poll a predicate until it holds or ``timeout`` s pass; return whether it held."""
     import time
 
     def wait(predicate, timeout: float = 10.0, poll: float = 0.005) -> bool:
@@ -106,7 +107,8 @@ def wait_until():
 
 @pytest.fixture
 def ros_subprocess_env(tmp_path) -> Iterator[dict]:
-    """The environment for a console-script subprocess: loopback, this session's domain.
+    """
+    Give the environment for a console-script subprocess: loopback, this session's domain.
 
     The subprocess uses Fast DDS's UDPv4 transport only, so it creates no shared-memory
     segments another session's clean-up could remove under it (nor leaves any when killed);
@@ -133,7 +135,8 @@ def ros_subprocess_env(tmp_path) -> Iterator[dict]:
 
 @pytest.fixture
 def isolated_ros(ros_subprocess_env) -> Iterator[object]:
-    """A ROS domain of this test's own: an rclpy context in it and a subprocess environment.
+    """
+    Give a ROS domain of this test's own: an rclpy context in it and a subprocess env.
 
     For tests that pair in-process nodes with console-script subprocesses: a participant of an
     earlier test's subprocess, still within its discovery lease, cannot match here. Yields an

@@ -28,7 +28,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 def deserialize(raw: bytes, typename: str) -> object:
-    """rosbags' CDR reader, tolerant of Fast CDR's padding after an empty last sequence.
+    """
+    Read CDR like rosbags, tolerant of Fast CDR's padding after an empty last sequence.
 
     rclpy serialises a JointState with ``effort=[]`` with 4 trailing bytes, more than rosbags'
     size check allows (RUNTIME.md); the message definition's own reader takes it.
@@ -48,7 +49,7 @@ def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
 
 
 def joint_state(k: int) -> JointState:
-    """A JointState whose last sequence (effort) is empty: the CDR padding trap."""
+    """Make a JointState whose last sequence (effort) is empty: the CDR padding trap."""
     return JointState(name=['pam_joint'], position=[0.001 * k], velocity=[-0.5 * k])
 
 
@@ -109,7 +110,7 @@ def test_refuses_an_existing_output(tmp_path, ros_context):
 
 
 def start_recorder(env: dict, bag: Path, storage: str, *params: str) -> subprocess.Popen:
-    """The ``bag_recorder`` console script as a subprocess (stdout/stderr piped)."""
+    """Start the ``bag_recorder`` console script as a subprocess (stdout/stderr piped)."""
     script = Path(sys.executable).parent / 'bag_recorder'
     command = [str(script), '--ros-args', '-p', f'output:={bag}', '-p', f'storage:={storage}']
     for param in params:

@@ -31,7 +31,7 @@ def _copy_sources(destination: Path) -> None:
 
 @pytest.fixture(scope='module')
 def install(tmp_path_factory) -> Path:
-    """A merged colcon install of the package built from a copy of its sources."""
+    """Build a merged colcon install of the package from a copy of its sources."""
     colcon = VENV_BIN / 'colcon'
     if not colcon.exists():
         pytest.skip('colcon is not installed (colcon-common-extensions in requirements.txt)')
@@ -48,7 +48,7 @@ def install(tmp_path_factory) -> Path:
 
 
 def _installed_env(install: Path, extra: dict[str, str]) -> dict[str, str]:
-    """The environment ``. install/setup.bash`` gives, with this session's ROS settings."""
+    """Return the environment ``. install/setup.bash`` gives, with this session's ROS settings."""
     script = f'. "{install}/setup.bash" && env -0'
     result = subprocess.run(['bash', '-c', script], capture_output=True, timeout=60,
                             env=dict(os.environ, PATH=f'{VENV_BIN}{os.pathsep}'

@@ -109,7 +109,7 @@ def test_realtime_under_use_sim_time_publishes_clock(ros_context, spin_nodes, wa
 
 
 def run_lockstep(context, spin_nodes, wait_until, seed: int, **extra) -> tuple[Probe, object]:
-    """A closed-loop lockstep run of 1 s: a P controller towards 0.1 rad answers each state."""
+    """Run 1 s of closed-loop lockstep: a P controller towards 0.1 rad answers each state."""
     sim = make_sim(context, mode='lockstep', seed=seed, duration=1.0, **extra)
     probe = Probe(context, respond=lambda k, m: 5.0 + 40.0 * (0.1 - m.position[0]))
     spinner = spin_nodes(sim, probe.node)

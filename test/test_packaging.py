@@ -30,7 +30,7 @@ def manifest() -> ElementTree.Element:
 
 @pytest.fixture(scope='module')
 def setup_args(monkeypatch_module) -> dict:
-    """The keyword arguments setup.py passes to ``setuptools.setup`` (run from the root)."""
+    """Capture the keyword arguments setup.py passes to ``setuptools.setup``."""
     import setuptools
 
     captured: dict = {}
