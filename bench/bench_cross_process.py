@@ -556,6 +556,10 @@ def main(argv: list[str] | None = None) -> int:
                   f'rest by arrival order), missed {result.missed} '
                   f'(unanswered {result.unanswered}, late {result.late_answers}, '
                   f'late ticks {result.late_ticks}); joint_sim: {result.sim_counters}')
+            if result.window < 0.9 * seconds:
+                print(f'   NOTE: the window is {result.window:.1f} s of {seconds:g} s: the '
+                      'streams stopped reaching the observer (a DDS stall; see the logs in the '
+                      'rate folder)')
             print(result.profile, end='')
     print_table(results)
     print('\nloop latency: arrival of valve_command at this observer minus the joint_states '
