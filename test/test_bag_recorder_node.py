@@ -253,3 +253,27 @@ def test_context_shutdown_closes_the_bag(tmp_path, wait_until):
         spinner.stop()
     assert [m.data for _, m in read_bag(tmp_path / 'bag')['/valve_command']] == \
         [float(k) for k in range(50)]
+
+
+def test_params_file_loads(tmp_path):
+    import rclpy
+    from rclpy.context import Context
+
+    from pam_identify.bag_recorder_node import DEFAULT_TOPICS, OPTIONAL_TOPICS
+
+    params = REPO_ROOT / 'params' / 'bag_recorder.yaml'
+    context = Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file', str(params),
+                                      '-p', f'output:={tmp_path / "bag"}'])
+    try:
+        recorder = BagRecorderNode(context=context)
+        assert tuple(recorder.get_parameter('topics').value) == DEFAULT_TOPICS
+        assert tuple(recorder.get_parameter('optional_topics').value) == OPTIONAL_TOPICS
+        assert recorder.get_parameter('storage').value == 'mcap'
+        declared = set(recorder.list_parameters([], 0).names) - {
+            'start_type_description_service'}
+        assert all(name in params.read_text() for name in declared)
+        recorder.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert (tmp_path / 'bag' / 'metadata.yaml').is_file()
