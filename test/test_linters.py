@@ -48,7 +48,6 @@ def _existing(modules: tuple[str, ...]) -> list[str]:
 
 
 @pytest.mark.linter
-@pytest.mark.xfail(strict=False, reason='pending clean-up')
 def test_flake8():
     pytest.importorskip('flake8')
     result = subprocess.run(
@@ -99,7 +98,6 @@ def _missing_docstrings(path: Path, root: Path = REPO_ROOT) -> list[str]:
 
 
 @pytest.mark.linter
-@pytest.mark.xfail(strict=False, reason='pending clean-up')
 def test_public_definitions_have_docstrings():
     missing = [item for package in PACKAGES
                for path in sorted((REPO_ROOT / package).glob('*.py'))
