@@ -19,7 +19,6 @@ import math
 import sys
 from typing import Any, Sequence
 
-import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -56,7 +55,8 @@ _MODEL_KEYS = {
     'sample_time': 'sample period Ts of the model [s]',
     'input_offset': 'valve voltage subtracted from the input, the closed centre [V]',
     'output_unit': "unit of y: 'rad' or 'deg'",
-    'covariance': 'optional initial covariance, row-major n x n over [a, b, (c)]',
+    'covariance': 'optional parameter covariance σ²(ΦᵀΦ)⁻¹, row-major n x n over [a, b, (c)]',
+    'noise_variance': 'optional σ² of the equation error [output_unit²]: C0 = covariance / σ²',
 }
 
 
@@ -283,10 +283,8 @@ class MrlsEstimatorNode(Node):
 
     def _continued(self, config: MrlsConfig) -> MrlsEstimator:
         """A fresh recursion with ``config`` from the current estimate and covariance."""
-        model = self._estimator.model
-        # The core scales a start covariance by covariance_scale: undo it, C carries on as is.
-        covariance = np.asarray(model.covariance) / config.covariance_scale
-        return MrlsEstimator(dataclasses.replace(model, covariance=covariance), config)
+        # The model carries σ² C with its σ², so the new core starts from the same C.
+        return MrlsEstimator(self._estimator.model, config)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         result = refuse_invalid(MrlsConfig)(parameters)

@@ -22,7 +22,21 @@ ENCODER_QUANTUM = 2.0 * math.pi / 3600.0
 
 @dataclass(frozen=True)
 class MrlsConfig:
-    """Settings of :class:`MrlsEstimator` (initial values after Bobál et al. 2005, §3.3)."""
+    """
+    Settings of :class:`MrlsEstimator` (initial values after Bobál et al. 2005, §3.3).
+
+    The initial covariance ``C0`` of eqs. 13–15 is the *unnormalised* ``(ΦᵀΦ)⁻¹``, while a
+    model file holds the parameter covariance ``σ² (ΦᵀΦ)⁻¹`` of least squares. Rule, first
+    match wins:
+
+    1. the initial model has ``covariance`` and ``noise_variance > 0`` (``pam_identify --out``
+       writes both): ``C0 = covariance / noise_variance``;
+    2. it has ``covariance`` only (a hand-written file): ``C0 = covariance · covariance_scale``,
+       ``covariance_scale`` being ``1/σ²`` per rad² (the default: ``σ²`` = one encoder quantum
+       squared, about the joint's equation-error variance);
+    3. no covariance: ``C0 = initial_covariance · I``.
+
+    """
 
     forgetting: str = field(default='adaptive', metadata=spec(
         '', "adaptive: Kulhavý's directional forgetting (eqs. 13–20); fixed: exponential "
@@ -43,9 +57,10 @@ class MrlsConfig:
         '', 'C0 = initial_covariance·I when the initial model carries no covariance', 0.0, 1e12,
         exclusive_minimum=True))
     covariance_scale: float = field(default=1.0 / ENCODER_QUANTUM ** 2, metadata=spec(
-        '1/rad^2', "factor on the initial model's own covariance: least squares gives σ²(ΦᵀΦ)⁻¹, "
-        'the update of eqs. 13–15 wants (ΦᵀΦ)⁻¹; the default divides by one encoder quantum '
-        'squared, which is σ² of the joint\'s equation error (1: as given, for a model in rad; '
+        '1/rad^2', "1/σ² for an initial model with a covariance but no noise_variance "
+        '(C0 = covariance·covariance_scale; with noise_variance C0 = covariance/noise_variance): '
+        'least squares gives σ²(ΦᵀΦ)⁻¹, eqs. 13–15 want (ΦᵀΦ)⁻¹; the default is 1/(one encoder '
+        'quantum)², about σ² of the joint\'s equation error (1: as given, for a model in rad; '
         'for a model in deg the factor is divided by (180/π)²)',
         0.0, 1e12, exclusive_minimum=True))
     max_covariance_trace: float = field(default=1e6, metadata=spec(
@@ -97,7 +112,8 @@ class MrlsEstimator:
     ----------
     initial_model : ArxModel
         Structure (orders, delay, integrator) and start estimate; its ``covariance`` (over
-        ``[a, b, (c)]``) is the initial ``C`` when given, else ``initial_covariance·I``.
+        ``[a, b, (c)]``) and ``noise_variance`` give the initial ``C`` by the rule of
+        :class:`MrlsConfig`.
     config : MrlsConfig
         Forgetting law and protections.
 
@@ -134,6 +150,11 @@ class MrlsEstimator:
     exactly symmetric because it is only changed by symmetric rank-one terms and scalings;
     its trace is capped at ``max_covariance_trace``.
 
+    :attr:`model` reports ``covariance = σ² C`` with ``noise_variance = σ²``, the ``σ²`` the
+    start covariance was divided by (the initial model's ``noise_variance``, else
+    ``1/covariance_scale``), so a new estimator built from it goes on from the same ``C``
+    whatever its configuration.
+
     """
 
     def __init__(self, initial_model: ArxModel, config: MrlsConfig | None = None) -> None:
@@ -151,6 +172,10 @@ class MrlsEstimator:
         n = self._na + self._nb + (1 if self._with_offset else 0)
         self._n = n
         self._theta0 = initial_model.parameter_vector(self._with_offset)
+        variance = initial_model.noise_variance
+        # σ² [output unit²] of C = covariance / σ²; covariance_scale is per rad².
+        self._noise_variance = variance if variance is not None and variance > 0.0 else (
+            self._scale ** 2 / self.config.covariance_scale)
         self._covariance0 = self._initial_covariance(initial_model)
         b_sum = float(np.sum(initial_model.b))
         self._gain_sign = math.copysign(1.0, b_sum) if (
@@ -167,9 +192,7 @@ class MrlsEstimator:
         identity = np.eye(self._n) * self.config.initial_covariance
         if model.covariance is None:
             return identity
-        # covariance_scale is per rad² of equation-error variance: converted for a model in deg
-        given = (np.asarray(model.covariance, dtype=float) * self.config.covariance_scale
-                 / self._scale ** 2)
+        given = np.asarray(model.covariance, dtype=float) / self._noise_variance
         m = self._na + self._nb
         if given.shape == (self._n, self._n):
             covariance = given.copy()
@@ -249,14 +272,15 @@ class MrlsEstimator:
 
     @property
     def model(self) -> ArxModel:
-        """Return the current estimate as an :class:`ArxModel` (covariance included)."""
+        """Return the current estimate as an :class:`ArxModel` (``σ² C`` and ``σ²`` included)."""
         if self._model_cache is None:
             na, nb = self._na, self._nb
             theta = self._theta
             offset = float(theta[-1]) if self._with_offset else self._template.offset
             self._model_cache = replace(
                 self._template, a=tuple(theta[:na]), b=tuple(theta[na:na + nb]),
-                offset=offset, covariance=self._covariance.copy())
+                offset=offset, covariance=self._covariance * self._noise_variance,
+                noise_variance=self._noise_variance)
         return self._model_cache
 
     @property

@@ -23,6 +23,7 @@ With ``integrator=True`` the model is the integrator-constrained (CARIMA-like) f
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -58,7 +59,12 @@ class ArxModel:
     output_unit : str
         Unit of ``y``: ``'rad'`` (default) or ``'deg'``.
     covariance : numpy.ndarray or None
-        Covariance of ``[a..., b..., (offset)]`` when the estimator gives one.
+        Covariance of ``[a..., b..., (offset)]`` when the estimator gives one (least squares:
+        ``σ² (ΦᵀΦ)⁻¹``).
+    noise_variance : float or None
+        ``σ²``, the variance of the equation error ``e(k)`` (of ``Δy`` with an integrator)
+        [output unit²] when the estimator gives one; ``covariance / noise_variance`` is the
+        unnormalised ``(ΦᵀΦ)⁻¹`` that seeds the recursive estimator (eqs. 13–15).
     """
 
     a: tuple[float, ...]
@@ -70,6 +76,7 @@ class ArxModel:
     input_offset: float = 5.0
     output_unit: str = 'rad'
     covariance: np.ndarray | None = field(default=None, compare=False, repr=False)
+    noise_variance: float | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'a', tuple(float(v) for v in self.a))
@@ -86,6 +93,15 @@ class ArxModel:
             raise ModelError(f'ARX coefficients must be finite, got a={self.a}, b={self.b}')
         if self.output_unit not in ('rad', 'deg'):
             raise ModelError(f"output_unit must be 'rad' or 'deg', got {self.output_unit!r}")
+        if self.noise_variance is not None:
+            try:
+                variance = float(self.noise_variance)
+            except (TypeError, ValueError):
+                variance = math.nan
+            if not (math.isfinite(variance) and variance >= 0.0):
+                raise ModelError(f'noise_variance must be finite and >= 0, '
+                                 f'got {self.noise_variance!r}')
+            object.__setattr__(self, 'noise_variance', variance)
 
     @property
     def na(self) -> int:
@@ -200,7 +216,7 @@ class ArxModel:
         return h
 
     def in_unit(self, output_unit: str) -> ArxModel:
-        """The same model with ``y`` expressed in ``'rad'`` or ``'deg'`` (scales B, c, cov)."""
+        """The same model with ``y`` in ``'rad'`` or ``'deg'`` (scales B, c, covariance, σ²)."""
         if output_unit == self.output_unit:
             return self
         scale = np.degrees(1.0) if output_unit == 'deg' else np.radians(1.0)
@@ -210,5 +226,8 @@ class ArxModel:
             s = np.ones(n)
             s[self.na:] = scale
             covariance = self.covariance * np.outer(s, s)
+        noise_variance = (None if self.noise_variance is None
+                          else self.noise_variance * scale ** 2)
         return replace(self, b=tuple(v * scale for v in self.b), offset=self.offset * scale,
-                       output_unit=output_unit, covariance=covariance)
+                       output_unit=output_unit, covariance=covariance,
+                       noise_variance=noise_variance)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -17,7 +17,7 @@ from pam_identify.objective import (
     CRITERIA, MAX_DELAY, IdentificationError, ModelStructure, Objective, fitness_from_mse)
 
 __all__ = ['METHODS', 'MAX_ORDER', 'IdentificationError', 'IdentificationResult', 'identify',
-           'refine_output_error']
+           'prediction_error_variance', 'refine_output_error']
 
 METHODS = ('ls', 'ga', 'mga')
 MAX_ORDER = 10  # largest na or nb accepted
@@ -33,7 +33,9 @@ class IdentificationResult:
     method : str
         ``'ls'``, ``'ga'`` or ``'mga'``.
     model : ArxModel
-        The identified model (``covariance`` set by least squares only).
+        The identified model (``covariance`` set by least squares only; ``noise_variance`` by
+        every method: the one-step prediction-error variance ``RSS / (M - p)`` of this model,
+        which for least squares is its residual variance).
     criterion : str
         Which error ``mse`` and ``fitness`` measure: ``'simulation'`` (free-run output
         error) or ``'prediction'`` (one-step). Least squares always *minimises* the
@@ -103,6 +105,19 @@ def _check_data(u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if np.ptp(arrays[0]) == 0:
         raise IdentificationError('u is constant: nothing excites the model')
     return arrays[0], arrays[1]
+
+
+def prediction_error_variance(u: np.ndarray, y: np.ndarray, structure: ModelStructure,
+                              theta: np.ndarray, delay: int) -> float:
+    """
+    Return ``σ² = RSS / (M - p)`` of the one-step prediction (equation) error of one model.
+
+    Taken over the window of :class:`~pam_identify.objective.Objective` (``M`` samples, ``p``
+    parameters); with an integrator it is the error of ``Δy``, the same as that of ``y``.
+    """
+    objective = Objective(u, y, structure, 'prediction')
+    mse = float(objective.mse(theta[None, :], delay)[0])
+    return mse * objective.samples / (objective.samples - structure.n_theta)
 
 
 def refine_output_error(objective: Objective, theta: np.ndarray, delay: int,
@@ -239,8 +254,10 @@ def identify(method: str, u: np.ndarray, y: np.ndarray, *, na: int = 2, nb: int 
         theta, found_delay, refinement = refine_output_error(objective, theta, found_delay,
                                                              delays)
     mse = float(objective.mse(theta[None, :], found_delay)[0])
+    model = replace(structure.model(theta, found_delay), noise_variance=prediction_error_variance(
+        u, y, structure, theta, found_delay))
     return IdentificationResult(
-        method=method, model=structure.model(theta, found_delay), criterion=criterion,
+        method=method, model=model, criterion=criterion,
         mse=mse, fitness=float(fitness_from_mse(mse)),
         evaluations=outcome.evaluations + (refinement['evaluations'] if refinement else 0),
         generations=outcome.generations, seconds=time.perf_counter() - started,

@@ -20,7 +20,8 @@ class LeastSquaresFit:
     Attributes
     ----------
     model : ArxModel
-        The estimate, with ``covariance`` set to ``σ² (ΦᵀΦ)⁻¹`` over ``[a..., b..., (c)]``.
+        The estimate, with ``covariance`` set to ``σ² (ΦᵀΦ)⁻¹`` over ``[a..., b..., (c)]`` and
+        ``noise_variance`` to ``σ²`` (``residual_variance``).
     residual_variance : float
         ``σ² = RSS / (M - p)`` of the equation error [output unit², of ``Δy`` when integrating].
     residual_sum : float
@@ -79,7 +80,7 @@ def fit_least_squares(u: np.ndarray, y: np.ndarray, structure: ModelStructure, d
     Returns
     -------
     LeastSquaresFit
-        The model with covariance ``σ² (ΦᵀΦ)⁻¹``.
+        The model with covariance ``σ² (ΦᵀΦ)⁻¹`` and noise variance ``σ² = RSS / (M - p)``.
 
     Notes
     -----
@@ -104,7 +105,8 @@ def fit_least_squares(u: np.ndarray, y: np.ndarray, structure: ModelStructure, d
     rss = float(np.sum((target - phi @ theta) ** 2))
     sigma2 = rss / (rows - p)
     covariance = sigma2 * np.linalg.inv(phi.T @ phi)
-    model = replace(structure.model(theta, delay), covariance=covariance)
+    model = replace(structure.model(theta, delay), covariance=covariance,
+                    noise_variance=sigma2)
     return LeastSquaresFit(model=model, residual_variance=sigma2, residual_sum=rss,
                            samples=rows)
 

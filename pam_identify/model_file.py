@@ -14,6 +14,13 @@ The file format, also given in ``msg_conventions.md``::
           input_offset: 5.0      # [V]
           output_unit: rad
           covariance: [...]      # optional, row-major n×n over [a, b, (c)]
+          noise_variance: 3.0e-06  # optional σ² of the equation error [output_unit²]
+
+``covariance`` is the parameter covariance ``σ² (ΦᵀΦ)⁻¹`` (least squares) and
+``noise_variance`` that ``σ²``: the variance of the equation (one-step prediction) error, of
+``Δy`` with an integrator (GA/MGA: of their final model). The estimator starts from
+``C0 = covariance / noise_variance`` (``pam_control.mrls``). Either key may be absent (a
+hand-written file; GA/MGA give no covariance).
 
 The ``/**`` wildcard makes the same file load into ``mrls_estimator`` and ``mvc_controller``.
 """
@@ -48,6 +55,8 @@ def model_to_parameters(model: ArxModel) -> dict[str, Any]:
     }
     if model.covariance is not None:
         params['covariance'] = [float(v) for v in np.asarray(model.covariance).ravel()]
+    if model.noise_variance is not None:
+        params['noise_variance'] = float(model.noise_variance)
     return params
 
 
@@ -77,6 +86,7 @@ def model_from_parameters(params: Mapping[str, Any]) -> ArxModel:
         input_offset=float(params.get('input_offset', 5.0)),
         output_unit=str(params.get('output_unit', 'rad')),
         covariance=covariance,
+        noise_variance=params.get('noise_variance'),
     )
 
 

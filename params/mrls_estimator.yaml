@@ -17,8 +17,9 @@
     lambda0: 0.001                 # initial lambda of eq. 20 (adaptive) [rad^2], in (0, 1e6]
     phi0: 1.0                      # initial forgetting coefficient phi of eq. 17, in (0, 1]
     initial_covariance: 1000.0     # C0 = value * I when the model file has no covariance
-    # factor on the model file's covariance: least squares gives sigma^2 inv(Phi^T Phi), eqs.
-    # 13-15 want inv(Phi^T Phi); the default is 1/quantum^2 (quantum = 2 pi/3600 rad), 1 = as given
+    # C0 = covariance / model.noise_variance when the model file has both; for a file with a
+    # covariance but no noise_variance, C0 = covariance * covariance_scale [1/rad^2]; the
+    # default is 1/quantum^2 (quantum = 2 pi/3600 rad, about sigma^2 of the joint), 1 = as given
     covariance_scale: 328280.63500117435
     max_covariance_trace: 1.0e+06  # trace(C) is scaled back to this bound when it grows beyond
     # no update while |prediction error| <= dead_zone [rad]; default 1.5 encoder quanta (2 pi/3600)

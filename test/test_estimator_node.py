@@ -272,6 +272,25 @@ def test_without_model_file_warns_once_and_starts_from_default(ros_context: Any,
     assert capfd.readouterr().err.count('no model file loaded') == 1
 
 
+def test_model_noise_variance_sets_c0_and_survives_a_covariance_scale_change(
+        ros_context: Any) -> None:
+    """C0 = model.covariance / model.noise_variance; changing covariance_scale keeps C."""
+    from rclpy.parameter import Parameter
+
+    covariance = np.diag([4e-4, 3e-4, 2e-9, 1e-9])
+    estimator = make_estimator(ros_context, {
+        **START, 'model.covariance': covariance.ravel().tolist(),
+        'model.noise_variance': 2.5e-6})
+    try:
+        np.testing.assert_allclose(estimator.estimator.covariance, covariance / 2.5e-6)
+        result = estimator.set_parameters([Parameter('covariance_scale', value=1.0)])[0]
+        assert result.successful, result.reason
+        np.testing.assert_allclose(estimator.estimator.covariance, covariance / 2.5e-6,
+                                   rtol=1e-12)
+    finally:
+        estimator.destroy_node()
+
+
 @pytest.mark.parametrize('overrides, fragment', [
     ({'forgetting_factor': 0.2}, 'forgetting_factor'),
     ({'forgetting': 'sometimes'}, 'forgetting'),

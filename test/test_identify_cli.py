@@ -52,6 +52,8 @@ def test_least_squares_recovers_the_model_and_writes_a_params_file(
     assert model.input_offset == 5.0 and model.output_unit == 'rad'
     assert model.covariance is not None and model.covariance.shape == (4, 4)
     assert np.all(np.linalg.eigvalsh(model.covariance) > 0)
+    # σ² of the equation error: the bag's white noise, 2e-5 rad std
+    assert model.noise_variance == pytest.approx(2e-5 ** 2, rel=0.15)
     summary = capsys.readouterr().out
     assert 'ls: a = [' in summary and f'model (ls) written to {out}' in summary
 
@@ -141,6 +143,8 @@ def test_params_file_loads_into_a_node(bags: dict[str, Path], tmp_path: Path) ->
             assert node.get_parameter('model.delay').value == 1
             assert node.get_parameter('model.integrator').value is False
             assert len(node.get_parameter('model.covariance').value) == 16
+            assert node.get_parameter('model.noise_variance').value == pytest.approx(
+                model.noise_variance)
         finally:
             node.destroy_node()
         # and into the project's estimator, which starts its recursion from it
@@ -151,6 +155,9 @@ def test_params_file_loads_into_a_node(bags: dict[str, Path], tmp_path: Path) ->
             start = estimator.estimator.model
             assert start.a == pytest.approx(model.a) and start.b == pytest.approx(model.b)
             assert start.delay == model.delay and start.sample_time == model.sample_time
+            # C0 = covariance / noise_variance, the unnormalised (ΦᵀΦ)⁻¹ of eqs. 13-15
+            np.testing.assert_allclose(estimator.estimator.covariance,
+                                       model.covariance / model.noise_variance, rtol=1e-9)
         finally:
             estimator.destroy_node()
     finally:

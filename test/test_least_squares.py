@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from _synthetic import DISTINCT_B1, PAPER_LMS, noisy_data, prbs
+from scipy import signal
 
 from pam_identify.arx import ArxModel
+from pam_identify.ga import GaSettings
 from pam_identify.identification import IdentificationError, identify
 from pam_identify.least_squares import fit_least_squares, fit_least_squares_auto_delay
-from pam_identify.objective import ModelStructure
+from pam_identify.objective import MAX_DELAY, ModelStructure
 
 
 @pytest.mark.parametrize('truth', [PAPER_LMS, DISTINCT_B1])
@@ -116,3 +120,47 @@ def test_bad_options_are_refused(options: dict, message: str) -> None:
     method = arguments.pop('method')
     with pytest.raises(IdentificationError, match=message):
         identify(method, u, y, **arguments)
+
+
+def equation_noise(truth: ArxModel, sigma: float, samples: int, seed: int) -> np.ndarray:
+    """White equation error e(k) of std ``sigma`` through 1/A (1/(AΔ) with an integrator)."""
+    e = np.random.default_rng(seed).normal(0, sigma, samples)
+    return signal.lfilter([1.0], truth.full_a_polynomial(), e)
+
+
+def window_start(structure: ModelStructure) -> int:
+    """First sample of the regression window of least squares (and of Objective)."""
+    return max(structure.order, structure.nb + MAX_DELAY)
+
+
+@pytest.mark.parametrize('integrator', [False, True])
+def test_noise_variance_is_the_equation_error_variance(integrator: bool) -> None:
+    """σ² = 1e-4 of the equation error (of Δy with an integrator) is what the model carries."""
+    truth = ArxModel(a=(-0.8, 0.15), b=(0.02, 0.01), delay=1, integrator=integrator)
+    u = prbs(4000, seed=5)
+    y = truth.simulate(u) + equation_noise(truth, 0.01, 4000, seed=5)
+    result = identify('ls', u, y, integrator=integrator, offset=False)
+    assert result.model.noise_variance == pytest.approx(1e-4, rel=0.08)
+    structure = ModelStructure(integrator=integrator)
+    fit = fit_least_squares(u, y, structure, result.model.delay)
+    assert fit.model.noise_variance == fit.residual_variance
+    # the same σ² as the one-step prediction error of the model, recomputed independently
+    error = (y - result.model.predict(u, y))[window_start(structure):]
+    assert result.model.noise_variance == pytest.approx(
+        np.sum(error ** 2) / (error.size - structure.n_theta), rel=1e-9)
+
+
+def test_genetic_methods_report_their_prediction_error_variance() -> None:
+    """GA/MGA models carry the one-step error variance of their own model, never below LS's."""
+    truth = DISTINCT_B1
+    u = prbs(2000, seed=6)
+    y = truth.simulate(u) + equation_noise(truth, 0.01, 2000, seed=6)
+    least = identify('ls', u, y, delay=truth.delay).model.noise_variance
+    settings = replace(GaSettings(), max_generations=8, population_size=40)
+    for method in ('ga', 'mga'):
+        model = identify(method, u, y, delay=truth.delay, settings=settings).model
+        error = (y - model.predict(u, y))[window_start(ModelStructure()):]
+        assert model.noise_variance == pytest.approx(
+            np.sum(error ** 2) / (error.size - 4), rel=1e-9), method
+        assert model.noise_variance >= least * (1 - 1e-9), method
+        assert model.covariance is None

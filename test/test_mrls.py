@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -234,3 +235,43 @@ def test_degree_model_uses_rad_inputs() -> None:
     feed(estimator, u, np.radians(y_deg))
     np.testing.assert_allclose(estimator.theta, TRUE_A + TRUE_B, atol=0.01)
     assert estimator.model.output_unit == 'deg'
+
+
+def test_initial_covariance_rule_uses_the_noise_variance() -> None:
+    """C0 = covariance / noise_variance, else covariance·covariance_scale, else c·I."""
+    covariance = np.diag([1.0, 2.0, 3.0, 4.0]) * 1e-6
+    odd_scale = MrlsConfig(covariance_scale=7.0, initial_covariance=50.0)
+    given = MrlsEstimator(start_model(covariance=covariance, noise_variance=2e-6), odd_scale)
+    np.testing.assert_allclose(given.covariance, covariance / 2e-6)
+    for variance in (None, 0.0):    # no σ² (a hand-written file), or a useless one
+        fallback = MrlsEstimator(start_model(covariance=covariance, noise_variance=variance),
+                                 odd_scale)
+        np.testing.assert_allclose(fallback.covariance, covariance * 7.0)
+    plain = MrlsEstimator(start_model(noise_variance=2e-6), odd_scale)
+    np.testing.assert_allclose(plain.covariance, 50.0 * np.eye(4))
+    # in degrees: both branches agree when covariance_scale is 1/σ² in rad²
+    degrees = start_model(covariance=covariance, noise_variance=2e-6).in_unit('deg')
+    in_deg = MrlsEstimator(degrees, odd_scale)
+    np.testing.assert_allclose(in_deg.covariance, degrees.covariance / degrees.noise_variance)
+    stripped = MrlsEstimator(replace(degrees, noise_variance=None),
+                             MrlsConfig(covariance_scale=1 / 2e-6))
+    np.testing.assert_allclose(stripped.covariance, in_deg.covariance, rtol=1e-12)
+
+
+@pytest.mark.parametrize('noise_variance', [2e-6, None])
+def test_model_carries_sigma2_c_so_a_new_estimator_continues_from_c(noise_variance) -> None:
+    """The estimate's model holds σ²·C and σ²: rebuilt with any config, C goes on as it was."""
+    rng = np.random.default_rng(11)
+    u = prbs(300, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    covariance = None if noise_variance is None else np.eye(4) * 1e-5
+    estimator = MrlsEstimator(start_model(covariance=covariance, noise_variance=noise_variance),
+                              MrlsConfig(dead_zone=0.0))
+    feed(estimator, u, y)
+    model = estimator.model
+    sigma2 = noise_variance if noise_variance is not None else (2 * math.pi / 3600) ** 2
+    assert model.noise_variance == pytest.approx(sigma2)
+    np.testing.assert_allclose(model.covariance, sigma2 * estimator.covariance)
+    again = MrlsEstimator(model, MrlsConfig(covariance_scale=1.0, initial_covariance=3.0))
+    np.testing.assert_allclose(again.covariance, estimator.covariance, rtol=1e-12)
+    np.testing.assert_array_equal(again.theta, estimator.theta)

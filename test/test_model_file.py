@@ -1,0 +1,51 @@
+"""Model file (``pam_identify --out``): round trip with covariance and noise variance, bad keys."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from pam_identify.arx import ArxModel, ModelError
+from pam_identify.model_file import load_model, model_from_parameters, save_model
+
+COVARIANCE = np.array([[4e-4, -1e-4, 0.0, 0.0, 0.0],
+                       [-1e-4, 3e-4, 0.0, 0.0, 0.0],
+                       [0.0, 0.0, 2e-9, 5e-10, 0.0],
+                       [0.0, 0.0, 5e-10, 1e-9, 0.0],
+                       [0.0, 0.0, 0.0, 0.0, 1e-12]])
+MODEL = ArxModel(a=(-1.2, 0.3), b=(0.004, 0.012), delay=1, integrator=True, offset=1e-5,
+                 covariance=COVARIANCE, noise_variance=2.9e-6)
+
+
+def test_round_trip_keeps_covariance_and_noise_variance(tmp_path) -> None:
+    path = tmp_path / 'model.yaml'
+    save_model(path, MODEL, comment='written by a test')
+    section = yaml.safe_load(path.read_text())['/**']['ros__parameters']['model']
+    assert section['noise_variance'] == pytest.approx(2.9e-6)
+    loaded = load_model(path)
+    assert loaded == MODEL
+    assert loaded.noise_variance == MODEL.noise_variance
+    np.testing.assert_array_equal(loaded.covariance, COVARIANCE)
+
+
+def test_a_file_without_noise_variance_loads_without_one(tmp_path) -> None:
+    bare = ArxModel(a=(-1.5, 0.6), b=(0.1, 0.2), covariance=np.eye(4))
+    path = tmp_path / 'bare.yaml'
+    save_model(path, bare)
+    assert 'noise_variance' not in path.read_text()
+    assert load_model(path).noise_variance is None
+    hand_written = {'a': [-1.5, 0.6], 'b': [0.1, 0.2], 'noise_variance': 1}
+    assert model_from_parameters(hand_written).noise_variance == 1.0
+
+
+def test_noise_variance_follows_the_output_unit() -> None:
+    degrees = MODEL.in_unit('deg')
+    assert degrees.noise_variance == pytest.approx(2.9e-6 * np.degrees(1.0) ** 2)
+    assert degrees.in_unit('rad').noise_variance == pytest.approx(2.9e-6)
+
+
+@pytest.mark.parametrize('value', [-1e-6, float('nan'), float('inf'), 'loud'])
+def test_bad_noise_variance_is_refused(value: object) -> None:
+    with pytest.raises(ModelError, match='noise_variance'):
+        model_from_parameters({'a': [-0.5], 'b': [0.1], 'noise_variance': value})
