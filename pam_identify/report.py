@@ -4,7 +4,8 @@ Identification report: ``identification.json``, a Table-1-like Markdown table, P
 Files written by :func:`write_report` into a directory:
 
 * ``identification.json`` -- per method ``a``, ``b``, ``delay``, ``fitness`` (``1/MSE``,
-  eqs. 3, 6, in 1/rad²), ``mse`` [rad²], ``criterion``, ``evaluations``, ``generations``,
+  eqs. 3, 6, in 1/rad²), ``mse`` [rad²], ``noise_variance`` (σ² of the one-step prediction
+  error [rad²], as in the model file), ``criterion``, ``evaluations``, ``generations``,
   ``seconds``, ``refinement``, ``fit_percent`` (free-run simulation on the identification data)
   and, with a validation bag, ``validation_fit_percent``; plus ``samples``, ``sample_time`` [s],
   ``output_unit`` (``"rad"``).
@@ -117,6 +118,8 @@ def summarize(results: Mapping[str, Any], data: IdentificationData,
         entry: dict[str, Any] = {
             'a': list(model.a), 'b': list(model.b), 'delay': model.delay,
             'integrator': model.integrator, 'offset': model.offset,
+            'noise_variance': (None if model.noise_variance is None
+                               else _number(model.noise_variance)),
             'fitness': _number(result.fitness), 'mse': _number(result.mse),
             'criterion': result.criterion, 'evaluations': int(result.evaluations),
             'generations': int(result.generations), 'seconds': float(result.seconds),

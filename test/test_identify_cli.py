@@ -71,6 +71,10 @@ def test_all_methods_report_and_validation(bags: dict[str, Path], tmp_path: Path
         assert entry['criterion'] == 'simulation'
         assert {'a', 'b', 'delay', 'fitness', 'mse', 'evaluations', 'generations',
                 'seconds'} <= set(entry)
+    # σ² of the one-step error: LS's is the least, the bag's 2e-5 rad noise squared
+    variances = {m: e['noise_variance'] for m, e in document['methods'].items()}
+    assert variances['ls'] == pytest.approx(2e-5 ** 2, rel=0.15)
+    assert min(variances, key=variances.get) == 'ls', variances
     # LS is unbiased under equation noise: it predicts the validation bag almost perfectly
     assert document['methods']['ls']['validation_fit_percent'] > 95
     for name in (*cli_report_files(), 'validation.png'):
