@@ -2,7 +2,8 @@
 
 Usage::
 
-    pam_demo --output DIR [--quick] [--scenarios a,b,...] [--laws gpc,pid,mvc] [--no-bag]
+    pam_demo --output DIR [--quick] [--scenarios a,b,...] [--laws gpc,pid,mvc,mvc_literal]
+             [--no-bag]
 
 1. A PRBS run (open loop, 5 ± 0.2 V, 50 ms bits) recorded to a rosbag2, and a second one with
    another seed for validation.
@@ -11,7 +12,10 @@ Usage::
    that the self-tuning GPC needs (DESIGN.md), least squares with its covariance.
 3. The integrator model loaded into ``mrls_estimator`` and ``mvc_controller``.
 4. The paper's scenarios with each law through the whole loop (``pam_experiment``'s runner),
-   plus the payload change on a fixed model to show what adaptation buys.
+   plus the payload change on a fixed model to show what adaptation buys. ``mvc_literal`` (the
+   paper's MVC with no refusal to cancel ``B``) runs on the ladder, the sine and the load step
+   only, for :data:`LITERAL_DURATION`, seeded once with the paper's ARX(2,2)
+   (``mvc_literal_arx22``) and once with the integrator model (``mvc_literal``).
 5. ``DIR/report.md``: tables (identification, closed loop, issue 4's targets) and the figures.
 
 Angles in reports are in degrees (the paper's unit). Errors print one line and exit with 2.
@@ -31,9 +35,10 @@ from typing import Any, Sequence, TextIO
 
 import numpy as np
 
-from pam_control.experiment import (ExperimentError, RunResult, comparison_table,
-                                    run_scenario, write_results)
-from pam_control.scenario import LAWS, ScenarioError, find_scenario
+from pam_control.experiment import (EXPERIMENT_LAWS, ExperimentError, RunResult,
+                                    comparison_table, run_scenario, write_results)
+from pam_control.mvc import MvcConfig, cancellation_problem
+from pam_control.scenario import ScenarioError, find_scenario
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import load_model
 
@@ -46,6 +51,11 @@ PAPER_SCENARIOS = ('ladder', 'sine', 'sine_disturbance_11s', 'sine_disturbances_
 QUICK_SCENARIOS = ('hold_load_step', 'sine')
 QUICK_DURATION = 6.0    # s, sine in --quick mode
 FIXED = 'gpc_fixed'     # label of the GPC run on the fixed identified model
+LITERAL = 'mvc_literal'                 # the paper's MVC taken literally (mvc.mvc_strict)
+LITERAL_ARX22 = 'mvc_literal_arx22'     # the same, seeded with the paper's ARX(2,2)
+LITERAL_SCENARIOS = ('ladder', 'sine', 'hold_load_step')
+LITERAL_DURATION = 8.0  # s: it rails the valve from the start; the first ladder step is at 5 s
+DEFAULT_LAWS = ('gpc', 'pid', 'mvc', LITERAL)
 
 
 class DemoError(RuntimeError):
@@ -68,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='a short version (two scenarios, two laws, short PRBS runs)')
     parser.add_argument('--scenarios', help='comma-separated scenario names '
                         f'(default: {",".join(PAPER_SCENARIOS)})')
-    parser.add_argument('--laws', help='comma-separated laws (default: gpc,pid,mvc)')
+    parser.add_argument('--laws', help='comma-separated laws (default: '
+                        f'{",".join(DEFAULT_LAWS)})')
     parser.add_argument('--no-bag', action='store_true',
                         help='do not record the closed-loop runs (the PRBS bags always are)')
     return parser
@@ -101,7 +112,7 @@ def demo(output: Path, *, quick: bool = False, scenarios: Sequence[str] | None =
     started = time.perf_counter()
     output.mkdir(parents=True, exist_ok=True)
     names = list(scenarios or (QUICK_SCENARIOS if quick else PAPER_SCENARIOS))
-    laws = list(laws or (('gpc', 'pid') if quick else ('gpc', 'pid', 'mvc')))
+    laws = list(laws or (('gpc', 'pid') if quick else DEFAULT_LAWS))
     planned = [find_scenario(name) for name in names]
 
     # 1. excitation ------------------------------------------------------------------------
@@ -141,21 +152,22 @@ def demo(output: Path, *, quick: bool = False, scenarios: Sequence[str] | None =
     _say(stream, f'    the paper\'s ARX(2,2) beside it: {_model_line(paper_model)}')
 
     # 4. closed loop -----------------------------------------------------------------------
-    total = len(planned) * len(laws) + (1 if 'payload_change' in names else 0)
+    plans = [(scenario, _jobs(scenario, laws, model, paper_model)) for scenario in planned]
+    total = sum(len(jobs) for _, jobs in plans)
     _say(stream, f'4/5 closed loop: {len(planned)} scenario(s) x {", ".join(laws)} '
                  f'= {total} run(s)')
     results: list[RunResult] = []
     experiments = output / 'experiments'
     count = 0
-    for scenario in planned:
+    for scenario, jobs in plans:
         if quick and scenario.duration > QUICK_DURATION and scenario.name == 'sine':
             scenario = replace(scenario, duration=QUICK_DURATION)
-        jobs: list[tuple[str, str, dict[str, Any]]] = [(law, law, {}) for law in laws]
-        if scenario.name == 'payload_change':
-            jobs.append((FIXED, 'gpc', {'adaptive': False}))
-        for label, law, overrides in jobs:
+        for label, law, job_model, overrides in jobs:
             count += 1
-            result = run_scenario(scenario, law, model=model,
+            run = scenario
+            if law == LITERAL:
+                run = replace(scenario, duration=min(scenario.duration, LITERAL_DURATION))
+            result = run_scenario(run, law, model=job_model,
                                   output_dir=experiments / scenario.name / label,
                                   record_bag=record_bags, controller_overrides=overrides)
             result.law = label
@@ -175,6 +187,68 @@ def demo(output: Path, *, quick: bool = False, scenarios: Sequence[str] | None =
                               time.perf_counter() - started))
     _say(stream, f'5/5 report: {report} ({time.perf_counter() - started:.0f} s in all)')
     return report
+
+
+def _jobs(scenario: Any, laws: Sequence[str], model: ArxModel,
+          paper_model: ArxModel) -> list[tuple[str, str, ArxModel, dict[str, Any]]]:
+    """(label, law, initial model, controller overrides) of each run of ``scenario``."""
+    jobs = []
+    for law in laws:
+        if law == LITERAL:
+            if scenario.name in LITERAL_SCENARIOS:
+                jobs += [(LITERAL_ARX22, law, paper_model, {}), (LITERAL, law, model, {})]
+        else:
+            jobs.append((law, law, model, {}))
+    if scenario.name == 'payload_change':
+        jobs.append((FIXED, 'gpc', model, {'adaptive': False}))
+    return jobs
+
+
+def _literal_mvc(results: Sequence[RunResult], model: ArxModel,
+                 paper_model: ArxModel) -> list[str]:
+    """Tell what the paper's MVC did: with its refusal (fallback) and taken literally."""
+    runs = [r for r in results if r.law in ('mvc', LITERAL, LITERAL_ARX22)]
+    if not runs:
+        return []
+    config = MvcConfig()
+    checks = [(name, m, cancellation_problem(m, config)) for name, m in
+              (('model_arx22.yaml', paper_model), ('model_gpc.yaml', model))]
+    lines = ['### The paper\'s MVC', '',
+             'The paper\'s law cancels B (eqs. 22, 27–29). The zero check on the identified '
+             'models (`mvc` repeats it on every new estimate): '
+             + '; '.join(f'`{name}`: {problem or "no zero of B on or outside the unit circle"}'
+                         for name, _, problem in checks) + '.', '',
+             f'`mvc` refuses to cancel such a zero and uses GPC instead; `{LITERAL}` '
+             '(`mvc.mvc_strict: true`) applies the law literally, seeded with the integrator '
+             f'model, `{LITERAL_ARX22}` seeded with the paper\'s ARX(2,2) (the estimator then '
+             f'adapts that structure). Literal runs last at most {LITERAL_DURATION:g} s. '
+             '"rails": share of samples with the valve at 0 or 10 V; "diverged": |error| > '
+             '0.5 rad or a non-finite sample (metrics.py).', '',
+             '| scenario | law | seeded with | duration [s] | rails | fallback (share of '
+             'samples) | max error [deg] | RMS [deg] | diverged |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for r in runs:
+        m = r.metrics
+        seeded = 'ARX(2,2)' if r.law == LITERAL_ARX22 else 'integrator 3rd order'
+        diverged = f'YES, at {m.divergence_time:.2f} s' if m.diverged else 'no'
+        lines.append(f'| {r.scenario.name} | {r.law} | {seeded} | {m.duration:.1f} | '
+                     f'{m.saturation_fraction:.0%} | {r.fallback_fraction:.0%} | '
+                     f'{math.degrees(m.max_error):.2f} | {math.degrees(m.rms_error):.2f} | '
+                     f'{diverged} |')
+    summary = []
+    for label in (LITERAL_ARX22, LITERAL):
+        group = [r for r in runs if r.law == label]
+        if group:
+            rails = [r.metrics.saturation_fraction for r in group]
+            summary.append(f'`{label}` diverged in {sum(r.metrics.diverged for r in group)} of '
+                           f'{len(group)} runs, valve on a rail {min(rails):.0%}–{max(rails):.0%} '
+                           'of the samples')
+    fallback = [f'{r.fallback_fraction:.0%}' for r in runs if r.law == 'mvc']
+    if fallback:
+        summary.append('the refusing `mvc` ran on its GPC fallback for '
+                       f'{", ".join(fallback)} of the samples of its runs')
+    lines += ['', 'Taken literally: ' + '; '.join(summary) + '.']
+    return lines + ['']
 
 
 def _relative(path: Path, root: Path) -> str:
@@ -304,8 +378,10 @@ def _report(root: Path, runs: dict[str, RunResult], model: ArxModel, paper_model
               'Overshoot and settling: the worst step; s.s. error: the worst step (or the last '
               '0.5 s); recovery: the worst disturbance onset, back within 0.5° (or the error '
               'level before it). `mvc` is the paper\'s law: where B has a zero on or outside '
-              'the unit circle it refuses to cancel it and falls back to GPC ("fallback").', '',
-              '## 4. Targets', '']
+              'the unit circle it refuses to cancel it and falls back to GPC ("fallback": the '
+              'share of samples on it).', '']
+    lines += _literal_mvc(results, model, paper_model)
+    lines += ['## 4. Targets', '']
     lines += _targets(results)
     lines += ['', '## 5. Figures', '']
     for name in dict.fromkeys(r.scenario.name for r in results):
@@ -337,7 +413,8 @@ def main(args: list[str] | None = None) -> int:
     try:
         report = demo(options.output, quick=options.quick,
                       scenarios=_split(options.scenarios, None, 'scenarios'),
-                      laws=_split(options.laws, LAWS, 'laws'), record_bags=not options.no_bag)
+                      laws=_split(options.laws, EXPERIMENT_LAWS, 'laws'),
+                      record_bags=not options.no_bag)
     except (DemoError, ExperimentError, ScenarioError, ModelError, OSError) as err:
         print(f'{PROG}: error: {err}', file=sys.stderr)
         return 2

@@ -2,11 +2,15 @@
 
 Usage::
 
-    pam_experiment SCENARIO... [--law mvc|gpc|pid] [--compare mvc,gpc,pid] [--model MODEL.yaml]
+    pam_experiment SCENARIO... [--law mvc|gpc|pid|mvc_literal] [--compare gpc,pid,mvc,mvc_literal]
+                   [--model MODEL.yaml]
                    [--seed S] [--output DIR] [--storage mcap|sqlite3] [--no-bag]
                    [--executor events|single] [--timeout SECONDS]
 
-``SCENARIO`` is a file or a name from ``params/scenarios`` (``ladder``, ``sine``, ...). Every run
+``SCENARIO`` is a file or a name from ``params/scenarios`` (``ladder``, ``sine``, ...).
+``mvc_literal`` is the paper's MVC taken literally: ``mvc`` with ``mvc.mvc_strict: true``, so it
+cancels ``B`` even when a zero lies on or outside the unit circle (DESIGN.md: on this plant that
+rails the valve), where ``mvc`` refuses and falls back to GPC. Every run
 hosts ``joint_sim`` (lockstep, publishing ``/clock``), ``mrls_estimator``, ``mvc_controller``,
 ``trajectory_generator``, ``bag_recorder`` and a logger as nodes of ONE process on one rclpy
 executor in a private context and a ROS domain of its own; the nodes talk over DDS (loopback)
@@ -49,12 +53,18 @@ from pam_identify.model_file import MODEL_PARAMETER_PREFIX, load_model, model_to
 from pam_sim.parameters import ConfigError
 
 __all__ = ['ExperimentError', 'LoopTiming', 'RunResult', 'run_scenario', 'write_results',
-           'comparison_table', 'experiment', 'main', 'EXECUTORS', 'OPEN_LOOP']
+           'comparison_table', 'experiment', 'main', 'EXECUTORS', 'OPEN_LOOP', 'LAW_VARIANTS',
+           'EXPERIMENT_LAWS']
 
 PROG = 'pam_experiment'
 EXECUTORS = ('events', 'single')
 OPEN_LOOP = 'open_loop'
 EXIT_BAD_INPUT = 2
+#: Law labels beyond ``LAWS``: the node's ``law`` and the controller parameters that make them.
+LAW_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    'mvc_literal': ('mvc', {'mvc.mvc_strict': True}),   # the paper's eqs. 21-32, no refusal
+}
+EXPERIMENT_LAWS = LAWS + tuple(LAW_VARIANTS)
 #: Topics recorded with their types, subscribed before the simulator starts so none is missed.
 RECORDED_TOPICS = {
     'joint_states': 'sensor_msgs/msg/JointState', 'valve_command': 'std_msgs/msg/Float64',
@@ -282,8 +292,10 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     ----------
     scenario : Scenario
         What to run; a PRBS scenario runs open loop (``law`` is ignored).
-    law : {'mvc', 'gpc', 'pid'}, optional
-        Control law; default the scenario's ``law``, else ``gpc``.
+    law : {'mvc', 'gpc', 'pid', 'mvc_literal'}, optional
+        Control law; default the scenario's ``law``, else ``gpc``. A :data:`LAW_VARIANTS`
+        label runs its base law with its controller parameters (before
+        ``controller_overrides``).
     model : ArxModel, optional
         Initial model for estimator and controller (a ``pam_identify --out`` file); default the
         nodes' own defaults.
@@ -327,8 +339,9 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         raise ExperimentError(f'executor must be one of {", ".join(EXECUTORS)}, got {executor!r}')
     open_loop = scenario.open_loop
     law = OPEN_LOOP if open_loop else (law or scenario.law or 'gpc')
-    if law not in LAWS + (OPEN_LOOP,):
-        raise ExperimentError(f'law must be one of {", ".join(LAWS)}, got {law!r}')
+    if law not in EXPERIMENT_LAWS + (OPEN_LOOP,):
+        raise ExperimentError(f'law must be one of {", ".join(EXPERIMENT_LAWS)}, got {law!r}')
+    node_law, variant = LAW_VARIANTS.get(law, (law, {}))
     if seed is not None:
         scenario = replace(scenario, seed=seed)
     sample_time = float(scenario.plant.get('sample_time', 0.01))
@@ -391,8 +404,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
             add(MrlsEstimatorNode, 'mrls_estimator',
                 model_pairs + list(scenario.estimator.items()))
             add(MvcControllerNode, 'mvc_controller',
-                model_pairs + [('law', law)] + list(scenario.controller.items())
-                + list((controller_overrides or {}).items()))
+                model_pairs + [('law', node_law)] + list(scenario.controller.items())
+                + list(variant.items()) + list((controller_overrides or {}).items()))
         from pam_sim.joint_sim_node import JointSimNode
         # joint_states readers: logger, generator (prbs) or estimator + controller, recorder.
         readers = int(log) + (1 if open_loop else 2) + int(record_bag)
@@ -525,7 +538,8 @@ def comparison_table(results: Sequence[RunResult]) -> str:
             f'{_fmt(math.degrees(m.max_error))} | {_fmt(overshoot, 1) if steps else ""} | '
             f'{_fmt(settling) if steps else ""} | {_fmt(math.degrees(sse), 3)} | '
             f'{recovery_text} | {_fmt(m.effort_rms)} | {m.saturation_fraction:.0%} | '
-            f'{"yes" if r.fallback_used else "no"} | {"YES" if m.diverged else "no"} |')
+            f'{f"{r.fallback_fraction:.0%}" if r.fallback_used else "no"} | '
+            f'{"YES" if m.diverged else "no"} |')
     return '\n'.join(lines)
 
 
@@ -543,9 +557,12 @@ def build_parser() -> argparse.ArgumentParser:
         'write metrics.json and plots.')
     parser.add_argument('scenarios', nargs='+', metavar='SCENARIO',
                         help='scenario file or name from params/scenarios')
-    parser.add_argument('--law', choices=LAWS, help="control law (default: the scenario's)")
+    parser.add_argument('--law', choices=EXPERIMENT_LAWS,
+                        help="control law (default: the scenario's); mvc_literal: the paper's "
+                        'MVC with no refusal to cancel a bad zero (mvc.mvc_strict)')
     parser.add_argument('--compare', metavar='LAWS',
-                        help='comma-separated laws to run on each scenario, e.g. mvc,gpc,pid')
+                        help='comma-separated laws to run on each scenario, e.g. '
+                        'gpc,pid,mvc,mvc_literal')
     parser.add_argument('--model', type=Path, metavar='MODEL.yaml',
                         help='initial model for estimator and controller (pam_identify --out)')
     parser.add_argument('--fixed-model', action='store_true',
@@ -564,9 +581,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _laws(args: argparse.Namespace) -> list[str | None]:
     if args.compare:
         laws = [law.strip() for law in args.compare.split(',') if law.strip()]
-        bad = [law for law in laws if law not in LAWS]
+        bad = [law for law in laws if law not in EXPERIMENT_LAWS]
         if bad or not laws:
-            raise ExperimentError(f'--compare takes laws from {",".join(LAWS)}, got '
+            raise ExperimentError(f'--compare takes laws from {",".join(EXPERIMENT_LAWS)}, got '
                                   f'{args.compare!r}')
         return list(dict.fromkeys(laws))
     return [args.law]

@@ -11,92 +11,21 @@ step while holding 10° (back within 0.5° in ≤ 0.6 s). Seed 0 of plant noise 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pytest
 
-from pam_control.laws import make_law
-from pam_control.metrics import TrackingMetrics, evaluate
-from pam_control.mrls import MrlsConfig, MrlsEstimator
+from pam_control.core_loop import (hold, identify_integrator_model, ladder, run_core_loop,
+                                   sine, worst_step)
 from pam_identify.arx import ArxModel
-from pam_identify.least_squares import fit_least_squares_auto_delay
-from pam_identify.objective import ModelStructure
-from pam_sim.disturbances import DisturbanceSchedule, LoadEvent
-from pam_sim.plant import PamJointParams, PamJointPlant
+from pam_sim.disturbances import LoadEvent
 
-PREVIEW = 30          # samples of future reference given to the law
-LADDER_STEPS = (5.0, 10.0, 15.0)
-
-
-def ladder(t: np.ndarray) -> np.ndarray:
-    return math.radians(10.0) * sum((t >= s).astype(float) for s in LADDER_STEPS)
-
-
-def sine(t: np.ndarray) -> np.ndarray:
-    return math.radians(20.0) * np.sin(2 * math.pi * 0.5 * t)
-
-
-def hold(t: np.ndarray) -> np.ndarray:
-    return np.full_like(t, math.radians(10.0))
-
-
-@dataclass
-class Run:
-    metrics: TrackingMetrics
-    estimator: MrlsEstimator | None
-    voltage: np.ndarray
+run = run_core_loop
 
 
 @pytest.fixture(scope='module')
 def identified() -> ArxModel:
-    params = PamJointParams()
-    plant = PamJointPlant(params, seed=0)
-    rng = np.random.default_rng(100)
-    n = int(20.0 / params.sample_time)
-    u = np.repeat(rng.choice([-0.2, 0.2], n // 5 + 1), 5)[:n]     # 50 ms bits
-    y = np.zeros(n)
-    y[0] = plant.reset().position
-    for k in range(n - 1):
-        y[k + 1] = plant.step(5.0 + u[k]).position
-    structure = ModelStructure(na=3, nb=3, integrator=True)
-    return fit_least_squares_auto_delay(u, y, structure, max_delay=3).model
-
-
-def run(law_name: str, model: ArxModel | None, reference: Callable[[np.ndarray], np.ndarray],
-        duration: float, adaptive: bool, load: LoadEvent | None = None) -> Run:
-    params = PamJointParams()
-    schedule = DisturbanceSchedule(loads=(load,)) if load else None
-    plant = PamJointPlant(params, schedule=schedule, seed=0)
-    law = make_law(law_name)
-    estimator = MrlsEstimator(model, MrlsConfig()) if adaptive else None
-    ts = params.sample_time
-    n = int(round(duration / ts))
-    t = np.arange(n) * ts
-    y, r, u = np.zeros(n), reference(t), np.zeros(n)
-    measurement = plant.reset()
-    applied = 5.0
-    for k in range(n):
-        if estimator is not None and k:
-            estimator.update(measurement.position, applied)
-        current = estimator.model if estimator is not None else model
-        y[k] = measurement.position
-        u[k] = law.compute(y[k], reference(t[k] + ts * np.arange(PREVIEW + 1)), current)
-        measurement = plant.step(u[k])
-        applied = measurement.applied_voltage
-    disturbances = ((load.time, 'load'),) if load else ()
-    steps = LADDER_STEPS if reference is ladder else ()
-    metrics = evaluate(t, r, y, u, step_times=steps, disturbances=disturbances)
-    return Run(metrics, estimator, u)
-
-
-def worst_step(metrics: TrackingMetrics) -> tuple[float, float, float]:
-    """Worst overshoot [%], settling [s] (inf: never) and steady-state error [deg]."""
-    return (max(s.overshoot_percent for s in metrics.steps),
-            max(s.settling_time if s.settling_time is not None else math.inf
-                for s in metrics.steps),
-            math.degrees(max(s.steady_state_error for s in metrics.steps)))
+    return identify_integrator_model(seed=0, prbs_seed=100)
 
 
 def test_identified_model_has_the_plant_gain(identified: ArxModel) -> None:

@@ -94,6 +94,24 @@ def test_adaptive_gpc_loop_is_deterministic(tmp_path):
     assert first.metrics.steps[0].overshoot_percent < 10.0
 
 
+def test_mvc_literal_cancels_the_zero_mvc_refuses(tmp_path):
+    """The paper's law taken literally (mvc.mvc_strict) beside mvc's refusal, on a fixed model
+    whose B has a zero outside the unit circle (|z| = 1.09, like the demo's fit)."""
+    from pam_identify.arx import ArxModel
+
+    model = ArxModel(a=(-0.955, -0.464, 0.483), b=(0.00192, 0.0014, 0.00227), delay=1,
+                     integrator=True)
+    scenario = load_scenario(_scenario(tmp_path, duration=1.5))
+    refusing, literal = (run_scenario(scenario, law, model=model, record_bag=False,
+                                      controller_overrides={'adaptive': False})
+                         for law in ('mvc', 'mvc_literal'))
+    assert literal.law == 'mvc_literal' and refusing.law == 'mvc'
+    assert refusing.fallback_used and refusing.fallback_fraction > 0.9
+    assert refusing.metrics.saturation_fraction == 0.0
+    assert not literal.fallback_used and literal.fallback_fraction == 0.0
+    assert literal.metrics.saturation_fraction > 0.5
+
+
 def test_open_loop_prbs_run(tmp_path):
     path = _scenario(tmp_path, name='short_prbs', duration=2.0, law='',
                      trajectory={'mode': 'prbs', 'prbs_seed': 2})

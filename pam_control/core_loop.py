@@ -1,0 +1,143 @@
+"""The self-tuning loop without ROS: plant.step → MrlsEstimator.update → law.compute."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from pam_control.laws import make_law
+from pam_control.metrics import TrackingMetrics, evaluate
+from pam_control.mrls import MrlsConfig, MrlsEstimator
+from pam_identify.arx import ArxModel
+from pam_identify.least_squares import fit_least_squares_auto_delay
+from pam_identify.objective import ModelStructure
+from pam_sim.disturbances import DisturbanceSchedule, LoadEvent, ParameterChange
+from pam_sim.plant import PamJointParams, PamJointPlant
+
+__all__ = ['PREVIEW', 'LADDER_STEPS', 'CoreRun', 'ladder', 'sine', 'hold',
+           'identify_integrator_model', 'run_core_loop', 'worst_step']
+
+PREVIEW = 30          # samples of future reference given to the law
+LADDER_STEPS = (5.0, 10.0, 15.0)    # s, the paper's ladder 0 → 10 → 20 → 30°
+
+Reference = Callable[[np.ndarray], np.ndarray]
+
+
+def ladder(t: np.ndarray) -> np.ndarray:
+    """Return the paper's ladder: +10° [rad] at each of :data:`LADDER_STEPS` [s]."""
+    return math.radians(10.0) * sum((t >= s).astype(float) for s in LADDER_STEPS)
+
+
+def sine(t: np.ndarray) -> np.ndarray:
+    """Return issue 4's sine: 20° amplitude at 0.5 Hz [rad]."""
+    return math.radians(20.0) * np.sin(2 * math.pi * 0.5 * t)
+
+
+def hold(t: np.ndarray) -> np.ndarray:
+    """Return 10° [rad] from the start on (a hold)."""
+    return np.full_like(t, math.radians(10.0))
+
+
+@dataclass
+class CoreRun:
+    """One run: its figures, the estimator it ended with (None: fixed model) and signals."""
+
+    metrics: TrackingMetrics
+    estimator: MrlsEstimator | None
+    voltage: np.ndarray          # V applied over [t_k, t_k+1)
+    angle: np.ndarray            # rad, measured
+    fallback_fraction: float     # share of samples on which the law reported its fallback
+
+
+def identify_integrator_model(params: PamJointParams | None = None, *, seed: int = 0,
+                              prbs_seed: int = 100, duration: float = 20.0) -> ArxModel:
+    """
+    Least squares of the integrator-constrained 3rd-order model on a PRBS run of the plant.
+
+    DESIGN.md's identification: PRBS 5 ± 0.2 V with 50 ms bits for ``duration`` [s], the delay
+    searched in 0..3 (eq. 8's ARX form on Δy, an integrator forced into ``A``).
+    """
+    params = params if params is not None else PamJointParams()
+    plant = PamJointPlant(params, seed=seed)
+    rng = np.random.default_rng(prbs_seed)
+    n = int(duration / params.sample_time)
+    u = np.repeat(rng.choice([-0.2, 0.2], n // 5 + 1), 5)[:n]     # 50 ms bits
+    y = np.zeros(n)
+    y[0] = plant.reset().position
+    for k in range(n - 1):
+        y[k + 1] = plant.step(5.0 + u[k]).position
+    structure = ModelStructure(na=3, nb=3, integrator=True)
+    return fit_least_squares_auto_delay(u, y, structure, max_delay=3).model
+
+
+def run_core_loop(law_name: str, model: ArxModel | None, reference: Reference,
+                  duration: float, adaptive: bool, load: LoadEvent | None = None, *,
+                  params: PamJointParams | None = None, seed: int = 0,
+                  changes: Sequence[ParameterChange] = (),
+                  step_times: Sequence[float] | None = None,
+                  law_fields: Mapping[str, Any] | None = None) -> CoreRun:
+    """
+    Run ``law_name`` on the plant for ``duration`` [s] against ``reference(t)`` [rad].
+
+    Parameters
+    ----------
+    law_name : {'mvc', 'gpc', 'pid'}
+        The law, built by :func:`~pam_control.laws.make_law`.
+    model : ArxModel or None
+        Initial estimate (``adaptive``) or the fixed model the law uses; None for the PID.
+    reference : callable
+        ``reference(t)`` [rad] for an array of times [s]; the law gets :data:`PREVIEW` samples
+        of it ahead.
+    duration : float
+        Simulated time [s].
+    adaptive : bool
+        Update the model with MRLS (eqs. 13–20, default :class:`MrlsConfig`) every sample.
+    load, changes
+        A load event and plant parameter changes (both judged as disturbances).
+    params, seed
+        Plant and its noise seed.
+    step_times : sequence of float, optional
+        Reference steps judged by the metrics; default :data:`LADDER_STEPS` for :func:`ladder`.
+    law_fields : mapping, optional
+        Fields overriding the law's defaults (e.g. ``{'mvc_strict': True}``).
+
+    """
+    params = params if params is not None else PamJointParams()
+    schedule = (DisturbanceSchedule(loads=(load,) if load else (), changes=tuple(changes))
+                if load or changes else None)
+    plant = PamJointPlant(params, schedule=schedule, seed=seed)
+    law = make_law(law_name, **dict(law_fields or {}))
+    estimator = MrlsEstimator(model, MrlsConfig()) if adaptive else None
+    ts = params.sample_time
+    n = int(round(duration / ts))
+    t = np.arange(n) * ts
+    y, r, u = np.zeros(n), reference(t), np.zeros(n)
+    fallback = 0
+    measurement = plant.reset()
+    applied = 5.0
+    for k in range(n):
+        if estimator is not None and k:
+            estimator.update(measurement.position, applied)
+        current = estimator.model if estimator is not None else model
+        y[k] = measurement.position
+        u[k] = law.compute(y[k], reference(t[k] + ts * np.arange(PREVIEW + 1)), current)
+        fallback += bool(law.diagnostics.fallback)
+        measurement = plant.step(u[k])
+        applied = measurement.applied_voltage
+    disturbances = ([(load.time, 'load')] if load else []) + [
+        (c.time, f'{c.name} -> {c.value:g}') for c in changes]
+    if step_times is None:
+        step_times = LADDER_STEPS if reference is ladder else ()
+    metrics = evaluate(t, r, y, u, step_times=step_times, disturbances=disturbances)
+    return CoreRun(metrics, estimator, u, y, fallback / n)
+
+
+def worst_step(metrics: TrackingMetrics) -> tuple[float, float, float]:
+    """Worst overshoot [%], settling [s] (inf: never) and steady-state error [deg]."""
+    return (max(s.overshoot_percent for s in metrics.steps),
+            max(s.settling_time if s.settling_time is not None else math.inf
+                for s in metrics.steps),
+            math.degrees(max(s.steady_state_error for s in metrics.steps)))
