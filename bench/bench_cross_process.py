@@ -19,7 +19,7 @@ bench process discovered late joiners only after 20-120 s here, or never) record
 (arrival), and saves them on SIGINT. Matching: the reference is 0, so the
 controller's diagnostics ``error = r(t_k) - y(t_k)`` is exactly ``-position`` of the sample it
 answered (noise makes every position distinct); the ``valve_command`` published in the same
-callback is the one whose arrival is nearest that diagnostics message (within Ts/2); a sample
+callback is the last to arrive at or before that diagnostics message (within Ts); a sample
 the tag misses falls back to arrival order (the first command to reach the observer after the
 sample and before the next one; the output says how many were matched each way). The loop
 latency of sample k is ``arrival(valve_command_k) - stamp(joint_states_k)``: the stamp is taken
@@ -31,7 +31,9 @@ voltage then came late for that period), or a sample period more than 1.5 Ts (a 
 baseline in every run is the raw one-way DDS latency of a bare ``std_msgs/Float64`` ping at
 100 Hz from a separate process to the same observer (``data`` = send time).
 
-All processes run on loopback in a domain of their own (test/process_harness.py); at the end of
+All processes run on loopback in a domain of their own (test/process_harness.py), with an
+infinite participant lease (``LEASE_PROFILE``; an own ``FASTRTPS_DEFAULT_PROFILES_FILE`` takes
+precedence); at the end of
 each run they get SIGINT, then SIGKILL, and the Fast DDS shared-memory segments they left are
 removed.
 """
@@ -61,6 +63,19 @@ PING_TOPIC = 'bench_ping'
 WARM_UP = 2.0          # s after the first valve_command before the window opens
 DISCOVERY_TIMEOUT = 120.0   # s; discovery on this shared machine took from 0.2 s to over 20 s
 PING_RATE = 100.0      # Hz
+#: Fast DDS profile for every process of the bench: an infinite participant lease. With the
+#: default 20 s lease, all streams of a run stopped 15-25 s after the start in several runs on
+#: this shared machine (the periodic announcements evidently not arriving); with this profile a
+#: 40 s run kept every stream.
+LEASE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="bench_cross_process" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseDuration><sec>DURATION_INFINITY</sec></leaseDuration>
+    </discovery_config></builtin></rtps>
+  </participant>
+</profiles>
+"""
 
 
 def fit_model(sample_time: float, seconds: float = 10.0, seed: int = 0):
@@ -257,11 +272,12 @@ def analyse(records: Records, rate: float, window_start: int, window_end: int,
         k = index_of.get(-error, -2) if error != 0.0 else -2
         if k < 0 or command_times.size == 0:
             continue
-        j = int(np.searchsorted(command_times, arrival))
-        near = [i for i in (j - 1, j) if 0 <= i < command_times.size]
-        best = min(near, key=lambda i: abs(command_times[i] - arrival))
-        if abs(command_times[best] - arrival) < period / 2:
-            answer[k] = command_times[best]
+        # The command is published just before its diagnostics, and the observer's executor
+        # takes valve_command before controller_diagnostics: the last command to arrive at or
+        # before the diagnostics (within a period) is the one.
+        j = int(np.searchsorted(command_times, arrival, side='right')) - 1
+        if j >= 0 and arrival - command_times[j] < period:
+            answer[k] = command_times[j]
     tagged = answer >= 0
     # Fallback where the tag found nothing: the first command to arrive after the sample did
     # (at this observer) and before the next one.
@@ -538,9 +554,13 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.update({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                        'ROS_LOG_DIR': str(folder / 'ros_log'),
                        'FASTDDS_BUILTIN_TRANSPORTS': transport})
+    if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
+        (folder / 'fastdds_profile.xml').write_text(LEASE_PROFILE)
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(folder / 'fastdds_profile.xml')
     os.environ.pop('ROS_LOCALHOST_ONLY', None)
     print(f'bench_cross_process: rates {rates} Hz, {seconds:g} s each, law {args.law}, '
-          f'transport {transport}, logs in {folder}, '
+          f'transport {transport}, Fast DDS profile '
+          f'{os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]}, logs in {folder}, '
           f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
     results: list[RunResult] = []
     for rate in rates:
