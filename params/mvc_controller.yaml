@@ -29,13 +29,15 @@
       u_min: 0.0              # lowest output [V]
       u_max: 10.0             # highest output [V]
       hold_voltage: 5.0       # output while no model is available [V] (the closed centre)
-    pid:
-      kp: 0.8594366926962348  # proportional gain [V/rad] (0.015 V/deg), >= 0
-      ki: 0.2864788975654116  # integral gain [V/(rad s)] (0.005 V/(deg s)), >= 0
-      kd: 0.028647889756541162  # derivative gain [V s/rad] (0.0005 V s/deg), >= 0
-      derivative_filter: 0.02   # time constant of the derivative filter [s] (0: none)
+    pid:                      # tuned on the simulated joint: bench/tune_pid.py (PidConfig)
+      kp: 1.05                # proportional gain [V/rad] (DESIGN prototype: 0.015 V/deg), >= 0
+      ki: 0.28                # integral gain [V/(rad s)] (prototype: 0.005 V/(deg s)), >= 0
+      kd: 0.075               # derivative gain [V s/rad] (prototype: 0.0005 V s/deg), >= 0
+      derivative_filter: 0.014  # time constant of the derivative filter [s] (0: none)
       tracking_time_constant: 0.0  # back-calculation anti-windup Tt [s]; 0: sqrt(kd/ki)
-      velocity_feedforward: 0.0    # gain on the previewed reference velocity [V s/rad]
+      velocity_feedforward: 0.19   # gain on the previewed reference velocity [V s/rad] (0: off)
+      feedforward_step_threshold: 0.02  # bigger reference increments per sample: a step [rad]
+      derivative_on_measurement: true   # derivative of -y (no kick at steps); false: of the error
       output_offset: 5.0      # output at zero error [V] (the closed centre)
       sample_time: 0.01       # Ts the PID integrates with [s]: keep it the loop's period
       u_min: 0.0              # lowest output [V]

@@ -215,12 +215,14 @@ def test_valid_parameter_takes_effect(loop: Any) -> None:
     """A new PID gain rebuilds the law; switching law at run time works; both over topics."""
     from rclpy.parameter import Parameter
 
+    from pam_control.pid import PidConfig
+
     controller, side = loop({'law': 'pid'})
     side.set_point(SET_POINT)
     base = side.exchange(0.0, 3.0) - 5.0
     result = controller.set_parameters([Parameter('pid.kp', value=2.0 * controller.law.config.kp)])
     assert result[0].successful, result[0].reason
-    assert controller.law.config.kp == pytest.approx(2.0 * math.degrees(0.015))
+    assert controller.law.config.kp == pytest.approx(2.0 * PidConfig().kp)
     doubled = side.exchange(0.0, 3.01) - 5.0
     assert doubled > 1.5 * base, (base, doubled)
     result = controller.set_parameters([Parameter('law', value='gpc')])

@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 from pam_control.laws import make_law
-from pam_control.pid import PidConfig
 from pam_identify.arx import ArxModel
 from pam_sim.arx_plant import ArxPlant, ArxPlantParams
 from pam_sim.disturbances import DisturbanceSchedule, LoadEvent
+from pam_sim.plant import PamJointParams, PamJointPlant
 
 PAM_LIKE = ArxModel(a=(-0.986, -0.473, 0.521), b=(0.0023, 0.0013, 0.00186), delay=1,
                     integrator=True)
+STEP = math.radians(10.0)
 
 
 def close_loop(law, reference: np.ndarray, schedule: DisturbanceSchedule | None = None,
@@ -30,16 +31,60 @@ def close_loop(law, reference: np.ndarray, schedule: DisturbanceSchedule | None 
     return y, u
 
 
-def test_default_gains_are_the_design_gains_in_rad() -> None:
-    config = PidConfig()
-    assert config.kp == pytest.approx(0.015 * 180 / math.pi)
-    assert config.ki == pytest.approx(0.005 * 180 / math.pi)
-    assert config.kd == pytest.approx(0.0005 * 180 / math.pi)
-    assert config.output_offset == 5.0
+DESIGN_GAINS = {'kp': math.degrees(0.015), 'ki': math.degrees(0.005), 'kd': math.degrees(0.0005),
+                'derivative_filter': 0.02, 'velocity_feedforward': 0.0,
+                'derivative_on_measurement': False}
+
+
+def pam_joint_step(law, seconds: float = 3.0) -> np.ndarray:
+    """The simulated PAM joint (seed 0) from rest to a 10° step at 0.5 s [rad] (0.3 s of CPU)."""
+    plant = PamJointPlant(PamJointParams(), seed=0)
+    measurement = plant.reset()
+    n = int(round(seconds / plant.sample_time))
+    y = np.zeros(n)
+    for k in range(n):
+        y[k] = measurement.true_position
+        reference = STEP * (plant.time + plant.sample_time * np.arange(2) >= 0.5)
+        measurement = plant.step(law.compute(measurement.position, reference, None))
+    return y[50:]
+
+
+def test_default_tuning_settles_a_step_on_the_pam_joint() -> None:
+    """PidConfig's tuned gains: ≤ 2 % overshoot and within 2 % after 1.5 s; DESIGN's gains in
+    rad on the same plant ring past 10 % (the loop gain they give here is about 1.5× the
+    prototype's), which is why the defaults were retuned (bench/tune_pid.py)."""
+    tuned = pam_joint_step(make_law('pid'))
+    assert np.max(tuned) <= 1.02 * STEP
+    assert np.all(np.abs(tuned[150:] - STEP) <= 0.02 * STEP)
+    design = pam_joint_step(make_law('pid', **DESIGN_GAINS))
+    assert np.max(design) > 1.1 * STEP
+
+
+def test_feedforward_skips_reference_steps() -> None:
+    """A step is no velocity: kff·Δr/Ts would be a one-sample impulse (1.9 V for 10° here)."""
+    with_ff = make_law('pid', velocity_feedforward=0.19)
+    without = make_law('pid', velocity_feedforward=0.0)
+    step = np.array([0.0, STEP])
+    assert with_ff.compute(0.0, step, None) == pytest.approx(without.compute(0.0, step, None))
+    ramp = np.array([0.0, 0.005])
+    with_ff.reset()
+    without.reset()
+    assert with_ff.compute(0.0, ramp, None) - without.compute(0.0, ramp, None) == \
+        pytest.approx(0.19 * 0.005 / 0.01)
+
+
+def test_derivative_on_measurement_has_no_kick_at_a_step() -> None:
+    """On the error a step kicks kd·Δr/(Tf + Ts); on the measurement only kp·e acts."""
+    for on_measurement, kick in ((True, 0.0), (False, 0.075 * STEP / (0.014 + 0.01))):
+        law = make_law('pid', derivative_on_measurement=on_measurement, kd=0.075,
+                       derivative_filter=0.014, velocity_feedforward=0.0)
+        law.compute(0.0, np.zeros(2), None)
+        u = law.compute(0.0, np.full(2, STEP), None)
+        assert u - 5.0 == pytest.approx(law.config.kp * STEP + kick, rel=0.02)
 
 
 def test_zero_steady_state_error_under_constant_load() -> None:
-    reference = np.full(3000, math.radians(10.0))
+    reference = np.full(4000, math.radians(10.0))      # the integral settles in τ ≈ 4 s
     schedule = DisturbanceSchedule(loads=(LoadEvent(time=10.0, torque=1.2),))
     y, u = close_loop(make_law('pid'), reference, schedule=schedule)
     error = y - reference[:len(y)]
