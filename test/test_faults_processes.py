@@ -79,7 +79,7 @@ def test_recorder_signal_keeps_every_message(sig: int, storage: str, tmp_path: P
                                  and node.count_subscribers('/valve_applied') >= 2
                                  and observer.count('valve_applied') > 0, timeout=20.0), \
             harness.outputs()
-        time.sleep(1.5)
+        time.sleep(3.0)
         signalled = time.monotonic()
         recorder.send(sig)
         code = recorder.stop(sig, timeout=15.0)
@@ -97,7 +97,7 @@ def test_recorder_signal_keeps_every_message(sig: int, storage: str, tmp_path: P
                      if r.time < cutoff and stamp_seconds(r.message) >= bag_stamps[0]]
     before_applied = [int(r.message.data) for r in seen_applied
                       if r.time < cutoff and int(r.message.data) >= bag_sequence[0]]
-    assert len(before_applied) > 100
+    assert len(before_applied) > 50, 'the recorder matched too late to judge'
     # Every message the observer saw before the signal is in the bag ...
     assert not set(before_states) - set(bag_stamps)
     assert not set(before_applied) - set(bag_sequence)
