@@ -65,8 +65,8 @@ DISCOVERY_TIMEOUT = 120.0   # s; discovery on this shared machine took from 0.2 
 PING_RATE = 100.0      # Hz
 #: Fast DDS profile for every process of the bench: an infinite participant lease. With the
 #: default 20 s lease, all streams of a run stopped 15-25 s after the start in several runs on
-#: this shared machine (the periodic announcements evidently not arriving); with this profile a
-#: 40 s run kept every stream.
+#: this shared machine; with this profile a 40 s run kept every stream, but later runs still
+#: saw the streams stop after 3-16 s at load 7-10, so the lease is not the whole cause.
 LEASE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="bench_cross_process" is_default_profile="true">
