@@ -259,13 +259,19 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     node = None
     try:
-        node = BagRecorderNode()
+        try:
+            node = BagRecorderNode()
+        except (RecorderError, ParameterException, OSError) as error:
+            print(f'bag_recorder: {error}', file=sys.stderr)
+            return 2
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (RecorderError, ParameterException, OSError) as error:
-        print(f'bag_recorder: {error}', file=sys.stderr)
-        return 2
+    except Exception:
+        # A signal between two waits makes rclpy's next wait set fail with RCLError instead
+        # of ExternalShutdownException; after a shutdown that is the normal end (bag closed).
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -493,13 +493,19 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     node = None
     try:
-        node = JointSimNode()
+        try:
+            node = JointSimNode()
+        except (ConfigError, ValueError, TypeError, ParameterException) as error:
+            print(f'joint_sim: invalid parameter: {error}', file=sys.stderr)
+            return 2
         rclpy.spin_until_future_complete(node, node.finished_future)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, ValueError, TypeError, ParameterException) as error:
-        print(f'joint_sim: invalid parameter: {error}', file=sys.stderr)
-        return 2
+    except Exception:
+        # A signal between two waits makes rclpy's next wait set fail with RCLError instead
+        # of ExternalShutdownException; after a shutdown that is the normal end.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -246,7 +246,7 @@ def test_context_shutdown_closes_the_bag(tmp_path, wait_until):
         assert wait_until(lambda: commands.get_subscription_count() == 1)
         for k in range(50):
             commands.publish(Float64(data=float(k)))
-        assert wait_until(lambda: recorder.message_count['/valve_command'] == 50)
+        assert wait_until(lambda: recorder.message_count.get('/valve_command') == 50)
         rclpy.shutdown(context=context)           # as a launch system or a runner would
         assert recorder.closed
     finally:

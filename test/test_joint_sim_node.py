@@ -167,8 +167,10 @@ def test_watchdog_in_realtime_returns_the_valve_to_centre(ros_context, spin_node
 def test_lockstep_watchdog_is_exact_in_simulated_time(ros_context, spin_nodes, wait_until):
     # 7 V answers to the first 20 states, then silence: held over 4 lockstep timeouts, 5 V
     # from the step where the last command is command_timeout = 0.05 s old.
+    # lockstep_timeout 0.1 s of wall time: longer than the responder ever needs on a loaded
+    # machine, so only the silent states time out.
     sim = make_sim(ros_context, mode='lockstep', duration=0.4, command_timeout=0.05,
-                   lockstep_timeout=0.02)
+                   lockstep_timeout=0.1)
     probe = Probe(ros_context, respond=lambda k, m: 7.0 if k < 20 else None)
     spin_nodes(sim, probe.node)
     assert wait_until(lambda: sim.finished, timeout=30.0)
