@@ -243,10 +243,10 @@ def _literal_mvc(results: Sequence[RunResult], model: ArxModel,
             summary.append(f'`{label}` diverged in {sum(r.metrics.diverged for r in group)} of '
                            f'{len(group)} runs, valve on a rail {min(rails):.0%}–{max(rails):.0%} '
                            'of the samples')
-    fallback = [f'{r.fallback_fraction:.0%}' for r in runs if r.law == 'mvc']
+    fallback = [r.fallback_fraction for r in runs if r.law == 'mvc']
     if fallback:
-        summary.append('the refusing `mvc` ran on its GPC fallback for '
-                       f'{", ".join(fallback)} of the samples of its runs')
+        summary.append(f'the refusing `mvc` ran on its GPC fallback for {min(fallback):.0%}–'
+                       f'{max(fallback):.0%} of the samples of its {len(fallback)} run(s)')
     lines += ['', 'Taken literally: ' + '; '.join(summary) + '.']
     return lines + ['']
 
