@@ -1,10 +1,9 @@
 """Run pam_manipulator console scripts as subprocesses on a domain of their own, and watch them.
 
 Every process started here gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the test's own
-``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path``, an infinite participant lease
-(:data:`LEASE_PROFILE`) and unbuffered output captured to files. :class:`ProcessHarness` kills
-whatever is left at the end and removes the Fast DDS shared-memory segments that appeared during
-the test and that no live process holds.
+``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path`` and unbuffered output captured to
+files. :class:`ProcessHarness` kills whatever is left at the end and removes the Fast DDS
+shared-memory segments that appeared during the test and that no live process holds.
 :class:`Observer` is an rclpy node in the test process, on a private context spun in a thread.
 """
 
@@ -39,19 +38,6 @@ SCRIPT_MODULES = {
     'bag_recorder': 'pam_identify.bag_recorder_node',
     'pam_identify': 'pam_identify.cli',
 }
-
-#: Fast DDS profile of the subprocesses: an infinite participant lease. On this shared,
-#: loaded machine the default 20 s lease expired mid-run (announcements arriving late) and every
-#: stream to the observer stopped 15-25 s in (also seen by bench/bench_cross_process.py).
-LEASE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <participant profile_name="pam_fault_tests" is_default_profile="true">
-    <rtps><builtin><discovery_config>
-      <leaseDuration><sec>DURATION_INFINITY</sec></leaseDuration>
-    </discovery_config></builtin></rtps>
-  </participant>
-</profiles>
-"""
 
 SHM_DIR = Path('/dev/shm')
 _SHM_PATTERN = re.compile(r'^(sem\.)?fastrtps_|^fast_datasharing')
@@ -268,8 +254,6 @@ class ProcessHarness:
         self.domain_id = allocate_domain_id() if domain_id is None else domain_id
         self.log_dir = self.tmp_path / 'ros_log'
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.profile = self.tmp_path / 'fastdds_profile.xml'
-        self.profile.write_text(LEASE_PROFILE)
         self.processes: list[ManagedProcess] = []
         self._shm_before = shm_segments()
         self.removed_segments: list[str] = []
@@ -283,8 +267,6 @@ class ProcessHarness:
             'ROS_DOMAIN_ID': str(self.domain_id),
             'ROS_LOG_DIR': str(self.log_dir),
             'PYTHONUNBUFFERED': '1',
-            'FASTRTPS_DEFAULT_PROFILES_FILE': env.get('FASTRTPS_DEFAULT_PROFILES_FILE',
-                                                      str(self.profile)),
             'PATH': f'{VENV_BIN}{os.pathsep}{env.get("PATH", "")}',
         })
         env.pop('ROS_LOCALHOST_ONLY', None)
