@@ -285,6 +285,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
                  storage: str = 'mcap', record_bag: bool = True, executor: str = 'events',
                  wall_timeout: float | None = None,
                  controller_overrides: Mapping[str, Any] | None = None,
+                 simulator_overrides: Mapping[str, Any] | None = None,
                  preview_decimation: int = 10, log: bool = True) -> RunResult | LoopTiming:
     """Run ``scenario`` with control law ``law`` through the whole loop in this process.
 
@@ -313,6 +314,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         Give up after this many wall-clock seconds [s]; default ``60 + 10 · duration``.
     controller_overrides : mapping, optional
         Extra ``mvc_controller`` parameters (e.g. ``{'adaptive': False}``), applied last.
+    simulator_overrides : mapping, optional
+        Extra ``joint_sim`` parameters (e.g. ``{'auxiliary_decimation': 10}``), applied last.
     preview_decimation : int
         The generator publishes its preview every n-th period (it is indexed by time; n = 10
         with H = 50 covers a horizon of 41 samples and saves ≈ 0.15 ms per step).
@@ -413,7 +416,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
             [('plant', 'pam'), ('mode', 'lockstep'), ('seed', scenario.seed),
              ('duration', scenario.duration), ('start_subscribers', readers),
              ('start_publishers', 1)]
-            + _plant_parameters(scenario.plant) + _disturbance_parameters(scenario.disturbance))
+            + _plant_parameters(scenario.plant) + _disturbance_parameters(scenario.disturbance)
+            + list((simulator_overrides or {}).items()))
         simulator = add(JointSimNode, 'joint_sim', simulator_parameters, sim_time=False)
         spinner = _make_executor(executor, context)
         for node in nodes:
