@@ -10,8 +10,14 @@ identified by least squares from a PRBS run of the same plant):
 * ``4 nodes, events`` / ``4 nodes, single``: ``joint_sim`` (lockstep, publishing /clock),
   ``mrls_estimator``, ``mvc_controller`` and ``trajectory_generator`` as nodes of one process
   on rclpy's ``EventsExecutor`` / ``SingleThreadedExecutor`` (issue 4's goal: >= 20x real time);
+* ``4 nodes, events, decimated``: the same with the topics no node of the loop reads published
+  on every ``--decimation``-th sample only (``joint_sim`` ``auxiliary_decimation``: pressures
+  and load torque; ``diagnostics_decimation`` of estimator and controller);
 * ``experiment``: the same plus the metrics logger and the bag recorder, as ``pam_experiment``
-  runs it.
+  runs it (every topic every sample).
+
+The executor is rclpy's ``EventsExecutor`` wherever the run must be deterministic (the
+``SingleThreadedExecutor`` is shown for comparison: slower, and its callback order can vary).
 
 Figures: simulated seconds per wall second (real-time factor) and wall milliseconds per 10 ms
 step, and the same per CPU second of this process (robust to other processes' load), the
@@ -21,6 +27,7 @@ median of ``--repeats`` runs.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -75,13 +82,25 @@ def core_loop(scenario, model) -> tuple[float, float]:
     return time.perf_counter() - started, time.process_time() - cpu_started
 
 
-def ros_loop(scenario, model, executor: str, full: bool) -> tuple[float, float]:
-    """Wall and CPU seconds of the node loop (``full``: with logger and bag)."""
+def ros_loop(scenario, model, executor: str, full: bool,
+             decimation: int = 1) -> tuple[float, float]:
+    """Wall and CPU seconds of the node loop (``full``: with logger and bag).
+
+    ``decimation``: the pressures, load torque and both diagnostics topics every n-th sample.
+    """
     from pam_control.experiment import run_scenario
 
+    if decimation > 1:
+        scenario = replace(scenario, estimator={**scenario.estimator,
+                                                'diagnostics_decimation': decimation})
     with tempfile.TemporaryDirectory() as folder:
-        result = run_scenario(scenario, 'gpc', model=model, executor=executor,
-                              record_bag=full, log=full, output_dir=Path(folder))
+        result = run_scenario(
+            scenario, 'gpc', model=model, executor=executor, record_bag=full, log=full,
+            output_dir=Path(folder),
+            controller_overrides={'diagnostics_decimation': decimation} if decimation > 1
+            else None,
+            simulator_overrides={'auxiliary_decimation': decimation} if decimation > 1
+            else None)
     return result.wall_seconds, result.cpu_seconds
 
 
@@ -90,6 +109,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=10.0, help='simulated seconds')
     parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--decimation', type=int, default=10,
+                        help='n of the decimated case (pressures, load, diagnostics)')
     args = parser.parse_args()
 
     from pam_control.scenario import find_scenario
@@ -102,11 +123,13 @@ def main() -> int:
     cases = {
         'core (plain Python, no ROS)': lambda: core_loop(scenario, model),
         '4 nodes, EventsExecutor': lambda: ros_loop(scenario, model, 'events', False),
+        f'4 nodes, events, decimated {args.decimation}': lambda: ros_loop(
+            scenario, model, 'events', False, args.decimation),
         '4 nodes, SingleThreadedExecutor': lambda: ros_loop(scenario, model, 'single', False),
         'experiment (4 nodes + logger + bag)': lambda: ros_loop(scenario, model, 'events', True),
     }
     print(f'lockstep loop, ladder scenario, {args.duration:g} s simulated = {steps} steps, '
-          f'median of {args.repeats}')
+          f'median of {args.repeats}; load average %.2f %.2f %.2f' % os.getloadavg())
     print(f'{"case":40s} {"x real time":>12s} {"ms/step":>9s} {"x (CPU)":>9s} '
           f'{"CPU ms/step":>12s}')
     for name, case in cases.items():
@@ -117,6 +140,7 @@ def main() -> int:
               f'{args.duration / cpu:9.1f} {1e3 * cpu / steps:12.3f}', flush=True)
     print('x (CPU): simulated time per CPU second of this process, less sensitive to the load '
           'of other processes than wall time')
+    print('load average at the end: %.2f %.2f %.2f' % os.getloadavg())
     print('goal (issue 4): the four-node loop >= 20x real time')
     return 0
 

@@ -15,7 +15,8 @@ import sys
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -57,14 +58,15 @@ class ReferencePreview:
         if not message.points:
             raise ValueError('preview without points')
         start = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-        times, positions = [], []
-        for point in message.points:
-            if index >= len(point.positions):
-                raise ValueError('preview point without a position')
-            times.append(start + point.time_from_start.sec
-                         + point.time_from_start.nanosec * 1e-9)
-            positions.append(float(point.positions[index]))
-        times_array, positions_array = np.array(times), np.array(positions)
+        points = message.points
+        try:
+            positions_array = np.fromiter((point.positions[index] for point in points),
+                                          float, len(points))
+        except IndexError:
+            raise ValueError('preview point without a position') from None
+        times_array = np.fromiter(
+            (start + offset.sec + offset.nanosec * 1e-9
+             for offset in (point.time_from_start for point in points)), float, len(points))
         if not np.all(np.isfinite(positions_array)):
             raise ValueError('non-finite preview position')
         if np.any(np.diff(times_array) <= 0.0):
@@ -114,6 +116,12 @@ class MvcControllerNode(Node):
                             'the last model is kept and a warning says so [s]',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)]
             )).value
+        self._diagnostics_decimation = self.declare_parameter(
+            'diagnostics_decimation', 1, ParameterDescriptor(
+                description='publish controller_diagnostics with every n-th valve_command only '
+                            '(1: with each) [samples]',
+                integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)])).value
+        self._commands = 0                   # valve_command messages published so far
         self._configs = {name: declare_config(self, config_type(), f'{name}.')
                          for name, config_type in CONFIG_TYPES.items()}
         self._file_model = declare_model(self)
@@ -131,6 +139,7 @@ class MvcControllerNode(Node):
                 f'Ts {self._template.sample_time} s: the PID integrates with its own value')
         self._law_name = law
         self._law = self._make_law(law, self._configs)
+        self._offsets = self._template.sample_time * np.arange(self._horizon() + 1)   # [s]
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
         self._estimate: ArxModel | None = None
         # joint_states time [s] when the last arx_params arrived (None: before any sample)
@@ -208,6 +217,9 @@ class MvcControllerNode(Node):
         self._law, self._law_name, self._configs = new_law, law, configs
         self._adaptive = values.get('adaptive', self._adaptive)
         self._model_timeout = timeout
+        # its range is checked by the descriptor, before this callback
+        self._diagnostics_decimation = values.get('diagnostics_decimation',
+                                                  self._diagnostics_decimation)
         return SetParametersResult(successful=True)
 
     # -- inputs --------------------------------------------------------------------------------
@@ -269,7 +281,10 @@ class MvcControllerNode(Node):
         source = self._preview if self._preview is not None else self._reference
         if source is None:
             return None
-        times = time + self._template.sample_time * np.arange(self._horizon() + 1)
+        horizon = self._horizon()
+        if len(self._offsets) != horizon + 1:       # gpc.horizon changed
+            self._offsets = self._template.sample_time * np.arange(horizon + 1)
+        times = time + self._offsets
         reference, extended = source.sample(times)
         if extended and source is self._preview:
             self.counters['preview_extended'] += 1
@@ -311,7 +326,10 @@ class MvcControllerNode(Node):
         voltage = min(max(float(voltage), VALVE_MIN), VALVE_MAX)
         self._command.data = voltage
         self._command_pub.publish(self._command)
-        self._publish_diagnostics(sample.position, reference, voltage, holding, computed, now)
+        commands, self._commands = self._commands, self._commands + 1
+        if commands % self._diagnostics_decimation == 0:
+            self._publish_diagnostics(sample.position, reference, voltage, holding, computed,
+                                      now)
 
     def _publish_diagnostics(self, y: float, reference: np.ndarray | None, voltage: float,
                              holding: bool, computed: bool, now: float) -> None:

@@ -19,7 +19,7 @@ import math
 import sys
 from typing import Any, Sequence
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -229,6 +229,21 @@ class JointStateFilter:
         return JointSample(time, position, velocity), ''
 
 
+_CONFIG_NAMES = frozenset(f.name for f in dataclasses.fields(MrlsConfig))
+#: Counters of the node appended to the core's diagnostics on ``mrls_diagnostics``.
+_NODE_COUNTERS = ('dropped_messages', 'unpaired_samples', 'reordered_samples', 'time_restarts')
+
+
+@functools.lru_cache(maxsize=8)
+def _diagnostic_fields(kind: type) -> tuple[str, ...]:
+    return tuple(item.name for item in dataclasses.fields(kind))
+
+
+@functools.lru_cache(maxsize=8)
+def _diagnostic_labels(fields: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(name.rstrip('_') for name in fields)
+
+
 class MrlsEstimatorNode(Node):
     """Online MRLS estimation of the joint's ARX model from ``joint_states`` and ``valve_applied``.
 
@@ -247,6 +262,11 @@ class MrlsEstimatorNode(Node):
         super().__init__('mrls_estimator', **kwargs)
         self.declare_parameter('joint_name', 'pam_joint', ParameterDescriptor(
             description='name of the joint in JointState.name to estimate', read_only=True))
+        self._diagnostics_decimation = self.declare_parameter(
+            'diagnostics_decimation', 1, ParameterDescriptor(
+                description='publish mrls_diagnostics with every n-th arx_params only (1: with '
+                            'each) [samples]',
+                integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)])).value
         self._config = declare_config(self, MrlsConfig())
         model = declare_model(self)
         if model is None:
@@ -262,6 +282,7 @@ class MrlsEstimatorNode(Node):
         self._last_voltage: float | None = None
         self._voltages_since_sample = 0
         self._pending: float | None = None      # y(k) whose voltage has not arrived yet [rad]
+        self._published = 0                     # arx_params published so far
         self.dropped_inputs = 0
         self.unpaired_samples = 0
         self.reordered_samples = 0
@@ -290,19 +311,20 @@ class MrlsEstimatorNode(Node):
         result = refuse_invalid(MrlsConfig)(parameters)
         if not result.successful:
             return result
-        names = {f.name for f in dataclasses.fields(MrlsConfig)}
-        changes = {p.name: p.value for p in parameters if p.name in names}
-        if not changes:
-            return result
-        try:
-            config = dataclasses.replace(self._config, **changes)
-            # Restart from the current estimate (and its covariance) with the new settings.
-            estimator = self._continued(config)
-        except (ValueError, TypeError) as err:
-            return SetParametersResult(successful=False, reason=str(err))
-        self._config, self._estimator = config, estimator
-        self._parameter_names = estimator.model.parameter_names(config.estimate_offset)
-        self.get_logger().info(f'estimator settings changed: {changes}')
+        changes = {p.name: p.value for p in parameters if p.name in _CONFIG_NAMES}
+        if changes:
+            try:
+                config = dataclasses.replace(self._config, **changes)
+                # Restart from the current estimate (and its covariance) with the new settings.
+                estimator = self._continued(config)
+            except (ValueError, TypeError) as err:
+                return SetParametersResult(successful=False, reason=str(err))
+            self._config, self._estimator = config, estimator
+            self._parameter_names = estimator.model.parameter_names(config.estimate_offset)
+            self.get_logger().info(f'estimator settings changed: {changes}')
+        for parameter in parameters:     # its range is checked by the descriptor, before this
+            if parameter.name == 'diagnostics_decimation':
+                self._diagnostics_decimation = parameter.value
         return result
 
     def _on_valve_applied(self, message: Float64) -> None:
@@ -359,14 +381,16 @@ class MrlsEstimatorNode(Node):
     def _publish(self) -> None:
         # theta is [a.., b.., (c)] in the model's order: the names of model_to_message.
         self._params_pub.publish(self._parameter_names, self._estimator.theta)
+        published, self._published = self._published, self._published + 1
+        if published % self._diagnostics_decimation:
+            return
         diagnostics = self._estimator.diagnostics
-        names, values = [], []
-        for item in dataclasses.fields(diagnostics):
-            value = getattr(diagnostics, item.name)
-            if isinstance(value, (bool, int, float)):
-                names.append(item.name.rstrip('_'))
-                values.append(value)
-        names += ['dropped_messages', 'unpaired_samples', 'reordered_samples', 'time_restarts']
+        fields = _diagnostic_fields(type(diagnostics))
+        values = [getattr(diagnostics, name) for name in fields]
+        keep = [isinstance(value, (bool, int, float)) for value in values]
+        names = [label for label, kept in zip(_diagnostic_labels(fields), keep) if kept]
+        values = [value for value, kept in zip(values, keep) if kept]
+        names += _NODE_COUNTERS
         values += [self._joint.dropped + self.dropped_inputs, self.unpaired_samples,
                    self.reordered_samples, self._joint.restarts]
         self._diagnostics_pub.publish(names, values)

@@ -9,13 +9,12 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Duration, Time as TimeMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -75,15 +74,23 @@ class TrajectoryGeneratorNode(Node):
         self.preview_publisher = self.create_publisher(
             JointTrajectory, Topics.REFERENCE_PREVIEW, RELIABLE_QOS)
         self.valve_publisher = None
-        self._reference = JointState(name=[self.generator.joint_name])
+        # Messages reused every period (hot path): one stamp shared by both headers, the arrays
+        # of the reference and of each preview point overwritten in place.
+        self._stamp_message = TimeMsg()
+        self._reference = JointState(name=[self.generator.joint_name], position=[0.0],
+                                     velocity=[0.0])
         self._reference.header.frame_id = self.generator.frame_id
+        self._reference.header.stamp = self._stamp_message
         ts_ns = round(self.generator.sample_time * 1e9)
         self._preview = JointTrajectory(joint_names=[self.generator.joint_name], points=[
-            JointTrajectoryPoint(time_from_start=Duration(
+            JointTrajectoryPoint(positions=[0.0], velocities=[0.0], time_from_start=Duration(
                 sec=(i * ts_ns) // 1_000_000_000, nanosec=(i * ts_ns) % 1_000_000_000))
             for i in range(self.generator.preview_horizon + 1)])
         self._preview.header.frame_id = self.generator.frame_id
+        self._preview.header.stamp = self._stamp_message
         self._ts_ns = ts_ns
+        self._preview_offsets = np.arange(self.generator.preview_horizon + 1)
+        self._reference_offset = np.arange(1)
         self._last_sample: int | None = None
         self._timer = self.create_timer(self.generator.sample_time, self._on_timer)
         self._open_loop_io()
@@ -129,23 +136,22 @@ class TrajectoryGeneratorNode(Node):
         """Publish the reference at ``t0 = stamp_ns`` and, on every n-th sample, its preview."""
         sample = round(stamp_ns / self._ts_ns)
         with_preview = sample % self.generator.preview_decimation == 0
-        horizon = self.generator.preview_horizon if with_preview else 0
+        offsets = self._preview_offsets if with_preview else self._reference_offset
         # t_i = (k + i)·Ts from integer nanoseconds: each preview time is exactly the stamp of
         # its sample, so a step on the grid lands on the same sample in preview and reference.
-        times = (sample + np.arange(horizon + 1)) * self._ts_ns / 1e9
+        times = (sample + offsets) * self._ts_ns / 1e9
         positions, velocities = self.trajectory.sample(times)
-        stamp = Time(nanoseconds=stamp_ns).to_msg()
-        self._reference.header.stamp = stamp
-        self._reference.position = [float(positions[0])]
-        self._reference.velocity = [float(velocities[0])]
+        self._stamp_message.sec = stamp_ns // 1_000_000_000
+        self._stamp_message.nanosec = stamp_ns % 1_000_000_000
+        self._reference.position[0] = positions[0]
+        self._reference.velocity[0] = velocities[0]
         self.reference_publisher.publish(self._reference)
         if not with_preview:
             return
-        self._preview.header.stamp = stamp
         for point, position, velocity in zip(self._preview.points, positions.tolist(),
                                              velocities.tolist()):
-            point.positions = [position]
-            point.velocities = [velocity]
+            point.positions[0] = position
+            point.velocities[0] = velocity
         self.preview_publisher.publish(self._preview)
 
     def _on_joint_state(self, message: JointState) -> None:

@@ -83,6 +83,10 @@ class JointSimSettings:
         '', 'JointState.name[0] of the simulated joint'))
     frame_id: str = field(default='pam_joint_link', metadata=spec(
         '', 'header.frame_id of every stamped message'))
+    auxiliary_decimation: int = field(default=1, metadata=spec(
+        'samples', 'publish muscle_pressure/* and load_torque on every n-th sample only (1: '
+        'every Ts; they are ground truth for reports, no node of the loop reads them)', 1,
+        1000))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -124,10 +128,6 @@ def _replace(config: Any, prefix: str, values: dict[str, Any]) -> Any:
             changes[item.name] = tuple(value) if isinstance(
                 getattr(config, item.name), tuple) else value
     return dataclasses.replace(config, **changes) if changes else config
-
-
-def _stamp(nanoseconds: int) -> TimeMsg:
-    return TimeMsg(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
 class JointSimNode(Node):
@@ -203,12 +203,21 @@ class JointSimNode(Node):
         self._command_sub = self.create_subscription(
             Float64, Topics.VALVE_COMMAND, self._on_command, RELIABLE_QOS)
 
-        self._state = JointState(name=[settings.joint_name])
+        # Messages reused every step (hot path): one stamp shared by every header and /clock,
+        # the state's arrays overwritten in place.
+        self._stamp_message = TimeMsg()
+        self._clock_message = ClockMsg(clock=self._stamp_message)
+        self._state = JointState(name=[settings.joint_name], position=[0.0], velocity=[0.0],
+                                 effort=[0.0])
         self._state.header.frame_id = settings.frame_id
         self._agonist = FluidPressure(variance=0.0)
         self._agonist.header.frame_id = settings.frame_id
         self._antagonist = FluidPressure(variance=0.0)
         self._antagonist.header.frame_id = settings.frame_id
+        for message in (self._state, self._agonist, self._antagonist):
+            message.header.stamp = self._stamp_message
+        self._applied_message = Float64()
+        self._load_message = Float64()
 
         low, self._safe_voltage, high = self._config.valve_limits()
         self._valve_range = (low, high)
@@ -460,25 +469,30 @@ class JointSimNode(Node):
 
     # -- messages --------------------------------------------------------------------------
     def _publish_applied(self) -> None:
-        self._applied_pub.publish(Float64(data=float(self.applied_voltage)))
+        self._applied_message.data = float(self.applied_voltage)
+        self._applied_pub.publish(self._applied_message)
 
     def _publish_state(self) -> None:
         m = self.measurement
-        stamp = _stamp(self._stamp_ns())
+        nanoseconds = self._stamp_ns()
+        self._stamp_message.sec = nanoseconds // 1_000_000_000
+        self._stamp_message.nanosec = nanoseconds % 1_000_000_000
         if self._clock_pub is not None:
-            self._clock_pub.publish(ClockMsg(clock=stamp))
-        self._state.header.stamp = stamp
-        self._state.position = [float(m.position)]
-        self._state.velocity = [float(m.velocity)]
-        self._state.effort = [float(m.effort)]
-        self._state_pub.publish(self._state)
+            self._clock_pub.publish(self._clock_message)
+        state = self._state
+        state.position[0] = m.position
+        state.velocity[0] = m.velocity
+        state.effort[0] = m.effort
+        self._state_pub.publish(state)
+        if self.counters['steps'] % self._config.settings.auxiliary_decimation:
+            return
         for message, publisher, value in ((self._agonist, self._agonist_pub, m.pressure_agonist),
                                           (self._antagonist, self._antagonist_pub,
                                            m.pressure_antagonist)):
-            message.header.stamp = stamp
             message.fluid_pressure = float(value)
             publisher.publish(message)
-        self._load_pub.publish(Float64(data=float(m.load_torque)))
+        self._load_message.data = float(m.load_torque)
+        self._load_pub.publish(self._load_message)
 
     def destroy_node(self) -> None:
         """Log the counters, then destroy the node."""

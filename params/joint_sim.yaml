@@ -34,6 +34,9 @@
     joint_name: pam_joint
     # header.frame_id of every stamped message
     frame_id: pam_joint_link
+    # publish muscle_pressure/* and load_torque on every n-th sample only (1: every Ts; they are
+    #   ground truth for reports, no node of the loop reads them) [samples]; >= 1, <= 1000
+    auxiliary_decimation: 1
     # -- plant: pam (PamJointPlant, pam_sim/plant.py) -----------------------------------------
     # sample period Ts; the valve voltage is held over it (DESIGN: 10 ms puts a least-squares
     #   ARX(2,2) fit where the paper's coefficients are) [s]; >= 0.0001, <= 1.0

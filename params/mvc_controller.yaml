@@ -12,6 +12,7 @@
     law: gpc                  # mvc (the paper's eqs. 21-32) | gpc (default) | pid (baseline)
     adaptive: true            # true: newest arx_params; false: the fixed model.* of the file
     model_timeout: 0.5        # arx_params older than this [s of joint_states time]: stale, warned
+    diagnostics_decimation: 1 # controller_diagnostics with every n-th valve_command (1: each)
     mvc:
       zero_margin: 0.02       # a zero of B with |z| >= 1 - zero_margin is not cancelled (GPC)
       min_b0_ratio: 0.05      # |b0| < ratio * ||B||: vanishing b0, not divided by (GPC instead)
