@@ -88,8 +88,9 @@ def _udp_ports_in_use() -> set[int]:
 
 
 #: Domains nobody else here picks by default: the test fixtures, scripts/env.sh and the
-#: experiment runner choose 10 + pid % 90, an unset ROS_DOMAIN_ID means 0.
-PRIVATE_DOMAINS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 100)
+#: experiment runner choose 10 + pid % 90, an unset ROS_DOMAIN_ID means 0. (100 is left out:
+#: every stream of a run on it stalled 5-10 s in, several times, here.)
+PRIVATE_DOMAINS = (1, 2, 3, 4, 5, 6, 7, 8, 9)
 
 
 _held_domains: dict[int, IO[str]] = {}
