@@ -29,13 +29,11 @@ export ROS_LOG_DIR="${ROS_LOG_DIR:-$(mktemp -d -t pam_roslog.XXXXXX)}"
 export PYTHONUNBUFFERED=1
 export MPLBACKEND=Agg
 
-# Fast DDS leaves shared-memory segments behind when a process is killed; remove the ones that
-# appeared while we ran (those of processes still alive elsewhere are left alone).
-PAM_SHM_BEFORE="$(ls /dev/shm 2>/dev/null | grep -E '^(sem\.)?fastrtps_|^fast_datasharing' || true)"
+# Fast DDS leaves shared-memory segments behind when a process is killed. `fastdds shm clean`
+# (Fast DDS's own tool) removes only the zombie ones, those no live process holds, so it never
+# pulls a segment from under a process of another session that is still running.
 pam_clean_shm() {
-  local now seg
-  now="$(ls /dev/shm 2>/dev/null | grep -E '^(sem\.)?fastrtps_|^fast_datasharing' || true)"
-  for seg in $now; do
-    if ! grep -qxF "$seg" <<<"$PAM_SHM_BEFORE"; then rm -f "/dev/shm/$seg"; fi
-  done
+  if [ -x "$VENV/bin/fastdds" ]; then
+    timeout 60 "$VENV/bin/fastdds" shm clean >/dev/null 2>&1 || true
+  fi
 }
