@@ -151,6 +151,8 @@ class MvcControllerNode(Node):
         self._stale = False
         self.counters = {'dropped_messages': 0, 'rejected_models': 0, 'preview_extended': 0,
                          'law_errors': 0}
+        self._diagnostic_names = ('error', 'u_unsaturated', 'saturated', 'fallback', 'model_age',
+                                  'law', 'holding', *self.counters, 'time_restarts')
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_subscription(Float64MultiArray, Topics.ARX_PARAMS, self._on_arx_params,
                                  RELIABLE_QOS)
@@ -249,7 +251,7 @@ class MvcControllerNode(Node):
             self.get_logger().info('arx_params arrive again')
 
     def _on_reference(self, message: JointState) -> None:
-        sample, reason = JointStateFilter(self._joint.joint_name).accept(message)
+        sample, reason = self._joint.read(message)
         if sample is None:
             self.counters['dropped_messages'] += 1
             self.get_logger().warning(f'dropped reference: {reason}', throttle_duration_sec=5.0)
@@ -343,13 +345,11 @@ class MvcControllerNode(Node):
         counters = dict(self.counters)
         counters['dropped_messages'] += self._joint.dropped
         counters['time_restarts'] = self._joint.restarts
-        names = ['error', 'u_unsaturated', 'saturated', 'fallback', 'model_age', 'law',
-                 'holding', *counters]
         values = [error, unsaturated, float(saturated), float(fallback), age,
                   float(LAW_CODES[self._law_name]), float(holding),
                   *(float(v) for v in counters.values())]
         values = [v if math.isfinite(v) else 0.0 for v in values]
-        self._diagnostics_pub.publish(names, values)
+        self._diagnostics_pub.publish(self._diagnostic_names, values)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -198,7 +198,11 @@ class JointStateFilter:
             self.last_time = sample.time
         return sample, reason
 
-    def _parse(self, message: JointState) -> tuple[JointSample | None, str]:
+    def read(self, message: JointState) -> tuple[JointSample | None, str]:
+        """The sample, or None and why it is malformed: no time-order check, nothing counted.
+
+        For messages taken one at a time, such as set-points.
+        """
         if self.joint_name not in message.name:
             return None, f'no joint {self.joint_name!r} in {list(message.name)}'
         index = list(message.name).index(self.joint_name)
@@ -212,6 +216,13 @@ class JointStateFilter:
         if not math.isfinite(velocity):
             velocity = 0.0
         time = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        return JointSample(time, position, velocity), ''
+
+    def _parse(self, message: JointState) -> tuple[JointSample | None, str]:
+        sample, reason = self.read(message)
+        if sample is None:
+            return None, reason
+        time = sample.time
         if time < self.last_time - RESTART_JUMP:
             if self._new_run and time <= self._new_run[-1]:
                 self._new_run = []
@@ -220,13 +231,13 @@ class JointStateFilter:
                 return None, (f'stamp {time:.6f} s is {self.last_time - time:.3f} s before the '
                               'last one (an old message, or a new run if more follow)')
             self._new_run = []
-            return JointSample(time, position, velocity, restarted=True), (
+            return dataclasses.replace(sample, restarted=True), (
                 f'joint_states time went back from {self.last_time:.3f} s to {time:.3f} s: '
                 'a new run, history restarted')
         if time <= self.last_time:
             return None, f'stamp {time:.6f} s not after the last one {self.last_time:.6f} s'
         self._new_run = []
-        return JointSample(time, position, velocity), ''
+        return sample, ''
 
 
 _CONFIG_NAMES = frozenset(f.name for f in dataclasses.fields(MrlsConfig))
