@@ -14,6 +14,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -249,6 +250,25 @@ class BagRecorderNode(Node):
         super().destroy_node()
 
 
+def _spin_until_shutdown(node: Node) -> None:
+    """
+    Spin ``node`` until its context is shut down (SIGINT, SIGTERM, ``rclpy.shutdown``).
+
+    rclpy's signal handler shuts the context down from another thread, so the shutdown can
+    land between ``spin``'s ``ok()`` check and its next wait set, or inside a callback's rcl
+    call: rclpy then raises ``RCLError`` ("the given context is not valid") instead of
+    ``ExternalShutdownException``. Once the context is shut down that is the normal end; an
+    ``RCLError`` while the context is still valid is a fault and propagates.
+    """
+    try:
+        rclpy.spin(node)
+    except ExternalShutdownException:
+        pass
+    except _rclpy.RCLError:
+        if node.context.ok():
+            raise
+
+
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
     prepare_ros_environment()
@@ -264,14 +284,9 @@ def main(args: list[str] | None = None) -> int:
         except (RecorderError, ParameterException, OSError) as error:
             print(f'bag_recorder: {error}', file=sys.stderr)
             return 2
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        _spin_until_shutdown(node)
+    except KeyboardInterrupt:
         pass
-    except Exception:
-        # A signal between two waits makes rclpy's next wait set fail with RCLError instead
-        # of ExternalShutdownException; after a shutdown that is the normal end (bag closed).
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -168,6 +168,32 @@ def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, isolated_ros
         [0.001 * k for k in range(count)]
 
 
+def test_subprocess_sigterm_racing_the_wait_set_exits_0(tmp_path, ros_subprocess_env):
+    # A zero discovery period (and a topic never published) keeps the spin loop rebuilding
+    # its wait set and calling the graph: SIGTERM then often shuts the context down between
+    # spin's ok() check and the wait set, or in the callback (RCLError before the fix).
+    for attempt in range(5):
+        bag = tmp_path / f'bag{attempt}'
+        process = start_recorder(ros_subprocess_env, bag, 'mcap', 'topics:=[valve_command]',
+                                 'types:=[std_msgs/msg/Float64]',
+                                 'optional_topics:=[never_published]', 'discovery_period:=0.0')
+        try:
+            started = ['']
+            while 'recording 2 topic(s)' not in started[-1]:
+                started.append(process.stderr.readline())
+                assert started[-1], f'the recorder ended before recording: {started}'
+            time.sleep(0.05 * attempt)
+            process.send_signal(signal.SIGTERM)
+            _, stderr = process.communicate(timeout=20.0)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.communicate()
+        assert process.returncode == 0, stderr
+        assert 'Traceback' not in stderr and 'closed: 0 message(s)' in stderr, stderr
+        assert read_bag(bag) == {}                 # complete: metadata written, readable
+
+
 @pytest.mark.parametrize('param, reason', [('storage:=zip', 'storage must be one of'),
                                            ('types:=[std_msgs/msg/Nope]',
                                             'unknown message type')])
