@@ -22,7 +22,7 @@ setup(
     maintainer_email='maintainers@users.noreply.pammanipulator.example',
     description='Identification and adaptive self-tuning control of a PAM joint (ROS 2 Jazzy).',
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'joint_sim = pam_sim.joint_sim_node:main',
