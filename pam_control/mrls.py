@@ -13,7 +13,8 @@ from pam_sim.parameters import spec, validate
 
 __all__ = ['ENCODER_QUANTUM', 'MrlsConfig', 'EstimatorDiagnostics', 'MrlsEstimator']
 
-#: Samples beyond this magnitude are treated like NaN: their squares would overflow.
+#: Largest plausibility bound a configuration may give (max_abs_output, max_abs_input): the
+#: squares and products of eqs. 13–20 stay finite for samples below it.
 MAX_ABS_SAMPLE = 1e150
 
 #: One encoder pulse of the joint (3600 pulses/rev, single edge) [rad].
@@ -76,6 +77,14 @@ class MrlsConfig:
     max_prediction_error: float = field(default=1.0, metadata=spec(
         'rad', 'a sample whose one-step prediction error exceeds this is an outlier and skipped',
         0.0, 1e300, exclusive_minimum=True))
+    max_abs_output: float = field(default=2.0 * math.pi, metadata=spec(
+        'rad', 'a sample with |y| beyond this is physically implausible for the joint (more '
+        'than a turn): rejected before any arithmetic and left out of the regressor history',
+        0.0, MAX_ABS_SAMPLE, exclusive_minimum=True))
+    max_abs_input: float = field(default=10.0, metadata=spec(
+        'V', '|u - input_offset| beyond this is no valve voltage (the valve takes 0..10 V): '
+        'rejected before any arithmetic and left out of the regressor history',
+        0.0, MAX_ABS_SAMPLE, exclusive_minimum=True))
     max_abs_parameter: float = field(default=1e6, metadata=spec(
         '', 'an estimate with a coefficient beyond this magnitude has diverged and is reset',
         0.0, 1e15, exclusive_minimum=True))
@@ -102,6 +111,7 @@ class EstimatorDiagnostics:
     projections: int            # updates pulled back into the admissible region
     resets: int                 # diverged estimates reset to the last good one
     outlier_skips: int = 0      # samples with |prediction error| > max_prediction_error
+    implausible_skips: int = 0  # finite samples beyond max_abs_output / max_abs_input
 
 
 class MrlsEstimator:
@@ -169,6 +179,8 @@ class MrlsEstimator:
         self._scale = 1.0 if initial_model.output_unit == 'rad' else math.degrees(1.0)
         self._dead_zone = self.config.dead_zone * self._scale
         self._max_error = self.config.max_prediction_error * self._scale
+        self._max_output = self.config.max_abs_output
+        self._max_input = self.config.max_abs_input
         n = self._na + self._nb + (1 if self._with_offset else 0)
         self._n = n
         self._theta0 = initial_model.parameter_vector(self._with_offset)
@@ -229,6 +241,7 @@ class MrlsEstimator:
         self._projections = 0
         self._resets = 0
         self._outlier_skips = 0
+        self._implausible_skips = 0
         self._model_cache: ArxModel | None = None
 
     # -- public interface ----------------------------------------------------------------------
@@ -236,8 +249,11 @@ class MrlsEstimator:
         """
         Feed one sample; return True when the parameter estimate changed.
 
-        A NaN, infinite or absurd (``|value| >= 1e150``) sample is counted in
-        ``skipped_nonfinite``; estimation pauses until the regressor holds finite values again.
+        A NaN or infinite value is counted in ``skipped_nonfinite``, a finite but implausible
+        one (``|y| > max_abs_output``, ``|u − input_offset| > max_abs_input``) in
+        ``implausible_skips``. Either is rejected before any arithmetic and enters the
+        regressor history as missing (NaN): no regressor mixes it with good samples, and
+        estimation pauses until the history holds only good samples again.
 
         Parameters
         ----------
@@ -247,12 +263,16 @@ class MrlsEstimator:
             Valve voltage applied over ``[t_{k-1}, t_k)`` [V, absolute].
 
         """
-        if not (abs(y) < MAX_ABS_SAMPLE and abs(u) < MAX_ABS_SAMPLE):
-            self._skipped_nonfinite += 1
-            y = y if abs(y) < MAX_ABS_SAMPLE else math.nan
-            u = u if abs(u) < MAX_ABS_SAMPLE else math.nan
+        u = u - self._input_offset
+        if not (abs(y) <= self._max_output and abs(u) <= self._max_input):  # NaN fails too
+            if math.isfinite(y) and math.isfinite(u):
+                self._implausible_skips += 1
+            else:
+                self._skipped_nonfinite += 1
+            y = y if abs(y) <= self._max_output else math.nan
+            u = u if abs(u) <= self._max_input else math.nan
         y = y * self._scale
-        self._u_lags.insert(0, u - self._input_offset)
+        self._u_lags.insert(0, u)
         self._u_lags.pop()
         if self._integrator:
             target = y - self._y_last
@@ -307,7 +327,8 @@ class MrlsEstimator:
             covariance_trace=float(np.trace(self._covariance)), lambda_=self._lambda,
             nu=self._nu, updates=self._updates, skipped_nonfinite=self._skipped_nonfinite,
             dead_zone_skips=self._dead_zone_skips, projections=self._projections,
-            resets=self._resets, outlier_skips=self._outlier_skips)
+            resets=self._resets, outlier_skips=self._outlier_skips,
+            implausible_skips=self._implausible_skips)
 
     # -- one recursive step ----------------------------------------------------------------------
     def _estimate(self, phi: np.ndarray, target: float) -> bool:

@@ -28,5 +28,10 @@
     estimate_offset: false         # also estimate the constant term c (published as label c)
     project_gain_sign: true        # keep the sign of B(1) of the initial model
     max_prediction_error: 1.0      # a sample predicted worse than this is skipped [rad]
+    # physically implausible samples, rejected before any arithmetic and kept out of the
+    # regressor history: |angle| beyond max_abs_output [rad] (2 pi: more than a turn) and
+    # |voltage - model.input_offset| beyond max_abs_input [V] (the valve takes 0..10 V)
+    max_abs_output: 6.283185307179586
+    max_abs_input: 10.0
     max_abs_parameter: 1.0e+06     # a coefficient beyond this: diverged, reset to the last good
     max_pole_radius: 1.0           # keep the roots of A inside this radius, in [0.1, 2]

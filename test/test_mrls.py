@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from pam_control.mrls import MrlsConfig, MrlsEstimator
+from pam_control.mrls import MAX_ABS_SAMPLE, MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel
 
 TRUE_A = (-1.5, 0.7)
@@ -100,7 +101,7 @@ def test_integrator_model_with_offset_and_delay(forgetting: str, tolerance: floa
     estimator = MrlsEstimator(
         start_model(b=(0.01, 0.01), delay=1, integrator=True),
         MrlsConfig(forgetting=forgetting, dead_zone=0.0, estimate_offset=True,
-                   initial_covariance=1e4))
+                   initial_covariance=1e4, max_abs_output=1e3))   # y drifts over many turns
     feed(estimator, u, y)
     np.testing.assert_allclose(estimator.theta, a + b + (c,), atol=tolerance)
     assert estimator.model.offset == pytest.approx(c, abs=tolerance / 4)
@@ -156,24 +157,64 @@ def test_outliers_are_skipped_and_the_estimate_kept() -> None:
     y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
     estimator = MrlsEstimator(start_model(), MrlsConfig(dead_zone=0.0))
     feed(estimator, u[:300], y[:300])
-    good = estimator.theta
-    for value in (1e100, -1e100, 1e300, -1e308, 50.0):
+    good, outliers = estimator.theta, estimator.diagnostics.outlier_skips
+    for value in (3.0, -3.0, 5.0):      # plausible angles, predicted worse than 1 rad
         estimator.update(value, 5.0)
     np.testing.assert_array_equal(estimator.theta, good)
-    assert estimator.diagnostics.outlier_skips >= 1
-    assert estimator.diagnostics.skipped_nonfinite == 2
+    assert estimator.diagnostics.outlier_skips == outliers + 3
     feed(estimator, u[300:], y[300:])
     np.testing.assert_allclose(estimator.theta, TRUE_A + TRUE_B, atol=0.02)
 
 
+def test_implausible_burst_leaves_theta_and_phi_untouched() -> None:
+    """Finite garbage is rejected before any arithmetic and never enters a regressor.
+
+    Before the plausibility guard, 30 rad or 60 V passed (the regressor held the same garbage,
+    so the prediction error was small) and φ fell to 0.035 at once.
+    """
+    rng = np.random.default_rng(8)
+    a, b = (-1.85, 0.855), (0.0005, 0.0005)        # the slow joint of the node's default model
+    u = prbs(3000, rng, amplitude=2.0, bit=20)
+    y = simulate(lambda k: a, lambda k: b, u, 1e-3, rng)
+    estimator = MrlsEstimator(ArxModel(a=(-1.8, 0.81), b=(0.001, 0.001)),
+                              MrlsConfig(dead_zone=0.0))
+    before = []
+    for k in range(1, 2000):
+        estimator.update(float(y[k]), float(u[k - 1]) + 5.0)
+        before.append(estimator.diagnostics.forgetting)
+    theta, phi = estimator.theta, estimator.diagnostics.forgetting
+    burst = ([(30.0, None)] * 4 + [(None, 60.0)] * 4 + [(-7.0, -6.0)] * 2
+             + [(1e300, None), (None, 1e300), (-1e300, -1e300), (1e140, None), (None, -1e140)])
+    with warnings.catch_warnings(), np.errstate(all='raise'):
+        warnings.simplefilter('error')
+        for k, (angle, voltage) in enumerate(burst, start=2000):
+            assert not estimator.update(float(y[k]) if angle is None else angle,
+                                        float(u[k - 1]) + 5.0 if voltage is None else voltage)
+        np.testing.assert_array_equal(estimator.theta, theta)
+        assert estimator.diagnostics.forgetting == phi
+        assert estimator.diagnostics.implausible_skips == len(burst)
+        assert estimator.diagnostics.skipped_nonfinite == 0
+        # The regressor history is rebuilt from good samples only: estimation goes on.
+        updates = estimator.diagnostics.updates
+        start = 2000 + len(burst) - 1
+        forgetting = []
+        for k in range(start + 1, len(y)):
+            estimator.update(float(y[k]), float(u[k - 1]) + 5.0)
+            forgetting.append(estimator.diagnostics.forgetting)
+    assert estimator.diagnostics.updates > updates + 900
+    assert min(forgetting) > 0.8 * min(before[-1000:])     # φ as low as without garbage
+    np.testing.assert_allclose(estimator.theta, a + b, atol=0.01)
+
+
 @pytest.mark.parametrize('forgetting', ['adaptive', 'fixed', 'none'])
 def test_huge_values_reset_to_last_good_estimate(forgetting: str) -> None:
-    """Without the outlier guard a jump beyond max_abs_parameter is undone; no NaN, no inf."""
+    """Without outlier and plausibility guards a jump beyond max_abs_parameter is undone."""
     rng = np.random.default_rng(5)
     u = prbs(400, rng)
     y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
     estimator = MrlsEstimator(start_model(), MrlsConfig(
-        forgetting=forgetting, dead_zone=0.0, max_prediction_error=1e300))
+        forgetting=forgetting, dead_zone=0.0, max_prediction_error=1e300,
+        max_abs_output=MAX_ABS_SAMPLE, max_abs_input=MAX_ABS_SAMPLE))
     feed(estimator, u[:300], y[:300])
     estimator.update(1e100, 5.0)
     assert estimator.diagnostics.resets == 1
