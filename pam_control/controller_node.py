@@ -31,6 +31,7 @@ from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
+from pam_sim.joint_sim_node import spin_events
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
                                 prepare_ros_environment, refuse_invalid)
 
@@ -359,7 +360,7 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = MvcControllerNode()
-        rclpy.spin(node)
+        spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as err:

@@ -31,6 +31,7 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiA
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
+from pam_sim.joint_sim_node import spin_events
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
                                 prepare_ros_environment, refuse_invalid)
 
@@ -414,7 +415,7 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = MrlsEstimatorNode()
-        rclpy.spin(node)
+        spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as err:

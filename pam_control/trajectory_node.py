@@ -22,6 +22,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
                                     check_config, make_trajectory)
 from pam_sim.parameters import ConfigError, spec
+from pam_sim.joint_sim_node import spin_events
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
                                 prepare_ros_environment)
 
@@ -191,7 +192,7 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = TrajectoryGeneratorNode()
-        rclpy.spin(node)
+        spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (TrajectoryError, ConfigError, ValueError, ParameterException) as error:

@@ -15,6 +15,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -29,7 +30,7 @@ from pam_sim.plant import Measurement, PamJointParams, PamJointPlant
 from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_config, prepare_ros_environment,
                                 refuse_invalid)
 
-__all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
+__all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'spin_events', 'main']
 
 Plant = Union[PamJointPlant, ArxPlant]
 PAM_PREFIX = 'pam.'
@@ -501,6 +502,29 @@ class JointSimNode(Node):
         super().destroy_node()
 
 
+#: Wall time the events executor spins between checks for a shutdown (SIGINT, SIGTERM) [s].
+SHUTDOWN_POLL = 0.2
+
+
+def spin_events(node: Node, until: Future | None = None) -> None:
+    """Spin ``node`` on rclpy's ``EventsExecutor`` until shutdown (or ``until`` completes).
+
+    The nodes' ``main``: the events executor costs a fraction of what ``rclpy.spin``'s
+    ``SingleThreadedExecutor`` does per callback (bench/bench_cross_process.py at 100 Hz: each
+    node process's CPU roughly halved). Its ``spin()`` does not return on SIGINT, so it spins in
+    slices of :data:`SHUTDOWN_POLL`, between which the signal handlers of ``rclpy.init`` shut
+    the context down.
+    """
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    until = until if until is not None else Future()
+    try:
+        while node.context.ok() and not until.done():
+            executor.spin_until_future_complete(until, timeout_sec=SHUTDOWN_POLL)
+    finally:
+        executor.shutdown()
+
+
 def main(args: list[str] | None = None) -> int:
     """Run ``joint_sim`` until shut down or ``duration``; exit 2 on an invalid parameter."""
     prepare_ros_environment()
@@ -512,7 +536,7 @@ def main(args: list[str] | None = None) -> int:
         except (ConfigError, ValueError, TypeError, ParameterException) as error:
             print(f'joint_sim: invalid parameter: {error}', file=sys.stderr)
             return 2
-        rclpy.spin_until_future_complete(node, node.finished_future)
+        spin_events(node, node.finished_future)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
