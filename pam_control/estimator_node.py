@@ -243,7 +243,10 @@ class JointStateFilter:
 
 _CONFIG_NAMES = frozenset(f.name for f in dataclasses.fields(MrlsConfig))
 #: Counters of the node appended to the core's diagnostics on ``mrls_diagnostics``.
-_NODE_COUNTERS = ('dropped_messages', 'unpaired_samples', 'reordered_samples', 'time_restarts')
+_NODE_COUNTERS = ('dropped_messages', 'unpaired_samples', 'reordered_samples', 'time_restarts',
+                  'sample_gaps')
+#: A joint_states stamp this many sample times after the previous one means a lost sample.
+MAX_STAMP_GAP = 1.5
 
 
 @functools.lru_cache(maxsize=8)
@@ -294,10 +297,16 @@ class MrlsEstimatorNode(Node):
         self._last_voltage: float | None = None
         self._voltages_since_sample = 0
         self._pending: float | None = None      # y(k) whose voltage has not arrived yet [rad]
+        # (y(k), u) paired with a late voltage, updated once the next voltage confirms it.
+        self._tentative: tuple[float, float] | None = None
+        self._last_stamp: float | None = None   # stamp of the previous accepted sample [s]
+        self._max_gap = MAX_STAMP_GAP * model.sample_time
         self._published = 0                     # arx_params published so far
         self.dropped_inputs = 0
+        self.voltages_received = 0
         self.unpaired_samples = 0
         self.reordered_samples = 0
+        self.sample_gaps = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # valve_applied first: when both are ready in one wait, the older voltage is taken first.
         self.create_subscription(Float64, Topics.VALVE_APPLIED, self._on_valve_applied,
@@ -347,12 +356,19 @@ class MrlsEstimatorNode(Node):
                                       throttle_duration_sec=5.0)
             return
         self._last_voltage = voltage
-        if self._pending is not None:
-            # The sample overtook the voltage held before it (two topics, no order between
-            # them): this is its voltage.
-            pending, self._pending = self._pending, None
+        self.voltages_received += 1
+        if self._tentative is not None:
+            # A second voltage after the late one: the late one was the sample's (not the
+            # next period's, its own voltage lost), so the pair holds.
+            self._estimator.update(*self._tentative)
+            self._tentative = None
+        elif self._pending is not None:
+            # The sample overtook the voltage before it, or that voltage was lost and this is
+            # the next period's: paired tentatively, updated only once the next voltage comes.
+            self._tentative, self._pending = (self._pending, voltage), None
             self.reordered_samples += 1
-            self._update(pending, voltage)
+            self._voltages_since_sample = 0
+            self._publish()
             return
         self._voltages_since_sample += 1
 
@@ -367,21 +383,46 @@ class MrlsEstimatorNode(Node):
             # Keep the estimate and its covariance; forget the regressor and the pairing.
             self._estimator = self._continued(self._config)
             self._pending, self._last_voltage, self._voltages_since_sample = None, None, 0
+            self._tentative, self._last_stamp = None, None
+        # Whatever cannot be paired for sure is skipped, and the regressor history is rebuilt
+        # from the next consistent samples (no update mixes mismatched or missing history).
+        consistent = True
+        if self._last_stamp is not None and sample.time - self._last_stamp > self._max_gap:
+            self.sample_gaps += 1               # samples lost in between
+            consistent = False
+        self._last_stamp = sample.time
+        if self._tentative is not None:
+            # No voltage since the tentative pair: the late voltage may have been this
+            # sample's (the earlier one's lost); neither sample can be paired for sure.
+            self._tentative = None
+            self._skip(2)
+            return
         if self._pending is not None:
-            # Two samples with no voltage between them: joint_sim publishes none (lost, or not
-            # running); the voltage held last is the best guess for the earlier one.
-            pending, self._pending = self._pending, None
-            self.unpaired_samples += 1
-            self._update(pending, self._last_voltage)
+            # Two samples with no voltage between them: the earlier one's is lost.
+            self._pending = None
+            self._skip(1)
         if self._last_voltage is None:
             self.unpaired_samples += 1          # start-up: nothing applied before this sample
             self._publish()
         elif self._voltages_since_sample == 0:
+            if not consistent:
+                self._estimator.break_history()
             self._pending = sample.position     # its voltage is still on the way
+        elif not consistent:
+            self._skip(0)                       # counted in sample_gaps
+        elif self._voltages_since_sample > 1:
+            # Several voltages (an early one, or extra commands): which one was held before
+            # this sample is not known.
+            self._skip(1)
         else:
-            if self._voltages_since_sample > 1:
-                self.unpaired_samples += 1      # a sample was lost: the newest voltage holds
             self._update(sample.position, self._last_voltage)
+
+    def _skip(self, unpaired: int) -> None:
+        """Count ``unpaired`` samples, break the regressor history, publish once."""
+        self.unpaired_samples += unpaired
+        self._voltages_since_sample = 0
+        self._estimator.break_history()
+        self._publish()
 
     def _update(self, y: float, voltage: float | None) -> None:
         """Eq. 8 regression step with y(k) [rad] and the voltage held before it [V]."""
@@ -404,7 +445,7 @@ class MrlsEstimatorNode(Node):
         values = [value for value, kept in zip(values, keep) if kept]
         names += _NODE_COUNTERS
         values += [self._joint.dropped + self.dropped_inputs, self.unpaired_samples,
-                   self.reordered_samples, self._joint.restarts]
+                   self.reordered_samples, self._joint.restarts, self.sample_gaps]
         self._diagnostics_pub.publish(names, values)
 
 

@@ -244,6 +244,17 @@ class MrlsEstimator:
         self._implausible_skips = 0
         self._model_cache: ArxModel | None = None
 
+    def break_history(self) -> None:
+        """
+        Forget the regressor history: a sample or the input before it is missing.
+
+        The estimate, ``C``, the forgetting state and the counters are kept; no update is made
+        until ``na + nb + d`` consecutive samples have rebuilt the regressor (eq. 9).
+        """
+        self._y_lags = [math.nan] * self._na
+        self._u_lags = [math.nan] * (self._nb + self._delay)
+        self._y_last = math.nan
+
     # -- public interface ----------------------------------------------------------------------
     def update(self, y: float, u: float) -> bool:
         """
