@@ -142,6 +142,8 @@ class MvcControllerNode(Node):
         self._law = self._make_law(law, self._configs)
         self._offsets = self._template.sample_time * np.arange(self._horizon() + 1)   # [s]
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
+        # reference stamps in time order too (a new run after RESTART_SAMPLES back in a row)
+        self._reference_order = JointStateFilter(self._joint.joint_name)
         self._estimate: ArxModel | None = None
         # joint_states time [s] when the last arx_params arrived (None: before any sample)
         self._estimate_time: float | None = None
@@ -252,11 +254,13 @@ class MvcControllerNode(Node):
             self.get_logger().info('arx_params arrive again')
 
     def _on_reference(self, message: JointState) -> None:
-        sample, reason = self._joint.read(message)
+        sample, reason = self._reference_order.accept(message)
         if sample is None:
             self.counters['dropped_messages'] += 1
             self.get_logger().warning(f'dropped reference: {reason}', throttle_duration_sec=5.0)
             return
+        if sample.restarted:
+            self.get_logger().warning(f'reference: {reason}')
         self._reference = ReferencePreview.constant(sample.time, sample.position)
 
     def _on_preview(self, message: JointTrajectory) -> None:

@@ -287,6 +287,26 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
     assert side.diagnostics[-1]['dropped_messages'] == expected + 2
 
 
+def test_out_of_order_reference_dropped_counted_and_warned(loop: Any, capfd: Any) -> None:
+    """A reference stamped before the newest one is dropped (counted, one throttled warning);
+    the controller keeps acting on the newest set-point (the error in its diagnostics)."""
+    controller, side = loop({'law': 'pid'})
+    side.set_point(0.1, 2.0)
+    side.set_point(0.3, 2.1)
+    assert wait_for(lambda: controller._reference is not None
+                    and controller._reference.positions[0] == 0.3, 5.0)
+    for k, stamp in enumerate((2.05, 2.1, 1.5), start=1):   # earlier, equal, earlier
+        side.set_point(-0.4, stamp)
+        assert wait_for(lambda: controller.counters['dropped_messages'] == k, 5.0), k
+    side.exchange(0.0, 2.2)
+    assert side.diagnostics[-1]['dropped_messages'] == 3
+    assert side.diagnostics[-1]['error'] == pytest.approx(0.3)
+    side.set_point(0.2, 2.3)                                 # in order again: taken
+    assert wait_for(lambda: controller._reference.positions[0] == 0.2, 5.0)
+    err = capfd.readouterr().err
+    assert err.count('dropped reference: stamp') == 1, err
+
+
 def test_preview_is_indexed_by_time() -> None:
     """Any preview covering t_k .. t_k + H·Ts gives the same reference; past its end the last
     value is held and reported."""
