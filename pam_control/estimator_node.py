@@ -23,6 +23,7 @@ from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersR
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -452,16 +453,23 @@ class MrlsEstimatorNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Run the ``mrls_estimator`` node until Ctrl-C or shutdown (ros2/demos talker style)."""
     prepare_ros_environment()
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except _rclpy.RCLError as err:      # an unreadable --params-file, malformed --ros-args
+        print(f'mrls_estimator: bad arguments: {" ".join(str(err).split())}', file=sys.stderr)
+        return 2
     node = None
     try:
-        node = MrlsEstimatorNode()
+        try:
+            node = MrlsEstimatorNode()
+        except (ValueError, ParameterException) as err:
+            # one line on stderr, exit 2 (a ValueError while spinning is no parameter error)
+            print(f'mrls_estimator: bad parameter: {" ".join(str(err).split())}',
+                  file=sys.stderr)
+            return 2
         spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, ParameterException) as err:
-        print(f'mrls_estimator: bad parameter: {err}', file=sys.stderr)
-        return 2
     finally:
         if node is not None:
             node.destroy_node()

@@ -304,7 +304,22 @@ def test_bad_parameter_at_start_exits_2(overrides: dict[str, Any], fragment: str
     for name, value in overrides.items():
         args += ['-p', f'{name}:={value}']
     assert main(args) == 2
-    assert fragment in capfd.readouterr().err
+    out, err = capfd.readouterr()
+    assert out == '' and len(err.strip().splitlines()) == 1 and fragment in err, (out, err)
+
+
+def test_unreadable_params_file_exits_2_without_traceback(tmp_path: Any, capfd: Any) -> None:
+    from pam_control.estimator_node import main
+
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('nonsense: [\n')
+    for path in (bad, tmp_path / 'missing.yaml'):
+        assert main(['--ros-args', '--params-file', str(path)]) == 2
+        out, err = capfd.readouterr()
+        # rcl logs its own line first; ours is the last, naming the file
+        assert out == '' and 'Traceback' not in err, (out, err)
+        assert err.strip().splitlines()[-1].startswith('mrls_estimator: bad arguments:'), err
+        assert str(path) in err
 
 
 def test_runtime_parameter_change(loop: Any) -> None:
