@@ -17,9 +17,6 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -31,9 +28,8 @@ from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
-from pam_sim.joint_sim_node import spin_events
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
-                                prepare_ros_environment, refuse_invalid)
+                                refuse_invalid, run_node)
 
 __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
 
@@ -358,20 +354,9 @@ class MvcControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the ``mvc_controller`` node until Ctrl-C or shutdown (ros2/demos talker style)."""
-    prepare_ros_environment()
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = MvcControllerNode()
-        spin_events(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as err:
-        print(f'mvc_controller: bad parameter: {err}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the ``mvc_controller`` node until SIGINT, SIGTERM or shutdown; exit 2 on bad input."""
+    return run_node('mvc_controller', MvcControllerNode, args, startup_errors=(ValueError,))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

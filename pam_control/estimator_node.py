@@ -20,10 +20,6 @@ import sys
 from typing import Any, Sequence
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -32,9 +28,8 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiA
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
-from pam_sim.joint_sim_node import spin_events
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
-                                prepare_ros_environment, refuse_invalid)
+                                refuse_invalid, run_node)
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
            'LabelledPublisher',
@@ -451,27 +446,9 @@ class MrlsEstimatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the ``mrls_estimator`` node until Ctrl-C or shutdown (ros2/demos talker style)."""
-    prepare_ros_environment()
-    try:
-        rclpy.init(args=args)
-    except _rclpy.RCLError as err:      # an unreadable --params-file, malformed --ros-args
-        print(f'mrls_estimator: bad arguments: {" ".join(str(err).split())}', file=sys.stderr)
-        return 2
-    node = None
-    try:
-        try:
-            node = MrlsEstimatorNode()
-        except (ValueError, ParameterException) as err:
-            # one line on stderr, exit 2 (a ValueError while spinning is no parameter error)
-            print(f'mrls_estimator: bad parameter: {" ".join(str(err).split())}',
-                  file=sys.stderr)
-            return 2
-        spin_events(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the ``mrls_estimator`` node until SIGINT, SIGTERM or shutdown; exit 2 on bad input."""
+    return run_node('mrls_estimator', MrlsEstimatorNode, args, startup_errors=(ValueError,))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

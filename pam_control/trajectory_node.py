@@ -8,11 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration, Time as TimeMsg
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -22,9 +19,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
                                     check_config, make_trajectory)
 from pam_sim.parameters import ConfigError, spec
-from pam_sim.joint_sim_node import spin_events
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
-                                prepare_ros_environment)
+from pam_sim.ros_common import RELIABLE_QOS, SENSOR_QOS, Topics, declare_config, run_node
 
 __all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']
 
@@ -187,22 +182,8 @@ class TrajectoryGeneratorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the generator until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
-    prepare_ros_environment()
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrajectoryGeneratorNode()
-        spin_events(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (TrajectoryError, ConfigError, ValueError, ParameterException) as error:
-        print(f'trajectory_generator: {error}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('trajectory_generator', TrajectoryGeneratorNode, args,
+                    startup_errors=(TrajectoryError, ConfigError, ValueError))
 
 
 if __name__ == '__main__':

@@ -12,7 +12,6 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -21,7 +20,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from pam_sim.ros_common import Topics, prepare_ros_environment
+from pam_sim.ros_common import Topics, run_node
 
 __all__ = ['BagRecorderNode', 'RecorderError', 'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
 
@@ -271,27 +270,12 @@ def _spin_until_shutdown(node: Node) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
-    prepare_ros_environment()
     # rclpy's SIGINT handler shuts the context down (the bag closes, spin raises
     # ExternalShutdownException) and then calls the previous handler: make that a no-op, so
     # no KeyboardInterrupt can land in the middle of closing the bag.
     signal.signal(signal.SIGINT, lambda *_: None)
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = BagRecorderNode()
-        except (RecorderError, ParameterException, OSError) as error:
-            print(f'bag_recorder: {error}', file=sys.stderr)
-            return 2
-        _spin_until_shutdown(node)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('bag_recorder', BagRecorderNode, args,
+                    startup_errors=(RecorderError, OSError), spin=_spin_until_shutdown)
 
 
 if __name__ == '__main__':

@@ -9,13 +9,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Union
 
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -27,10 +23,10 @@ from pam_sim.arx_plant import ArxPlant, ArxPlantParams
 from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, spec, validate
 from pam_sim.plant import Measurement, PamJointParams, PamJointPlant
-from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_config, prepare_ros_environment,
-                                refuse_invalid)
+from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_config, refuse_invalid, run_node,
+                                spin_events)
 
-__all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'spin_events', 'main']
+__all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
 
 Plant = Union[PamJointPlant, ArxPlant]
 PAM_PREFIX = 'pam.'
@@ -502,53 +498,11 @@ class JointSimNode(Node):
         super().destroy_node()
 
 
-#: Wall time the events executor spins between checks for a shutdown (SIGINT, SIGTERM) [s].
-SHUTDOWN_POLL = 0.2
-
-
-def spin_events(node: Node, until: Future | None = None) -> None:
-    """Spin ``node`` on rclpy's ``EventsExecutor`` until shutdown (or ``until`` completes).
-
-    The nodes' ``main``: the events executor costs a fraction of what ``rclpy.spin``'s
-    ``SingleThreadedExecutor`` does per callback (bench/bench_cross_process.py at 100 Hz: each
-    node process's CPU roughly halved). Its ``spin()`` does not return on SIGINT, so it spins in
-    slices of :data:`SHUTDOWN_POLL`, between which the signal handlers of ``rclpy.init`` shut
-    the context down.
-    """
-    executor = EventsExecutor(context=node.context)
-    executor.add_node(node)
-    until = until if until is not None else Future()
-    try:
-        while node.context.ok() and not until.done():
-            executor.spin_until_future_complete(until, timeout_sec=SHUTDOWN_POLL)
-    finally:
-        executor.shutdown()
-
-
 def main(args: list[str] | None = None) -> int:
     """Run ``joint_sim`` until shut down or ``duration``; exit 2 on an invalid parameter."""
-    prepare_ros_environment()
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = JointSimNode()
-        except (ConfigError, ValueError, TypeError, ParameterException) as error:
-            print(f'joint_sim: invalid parameter: {error}', file=sys.stderr)
-            return 2
-        spin_events(node, node.finished_future)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # A signal between two waits makes rclpy's next wait set fail with RCLError instead
-        # of ExternalShutdownException; after a shutdown that is the normal end.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('joint_sim', JointSimNode, args,
+                    startup_errors=(ConfigError, ValueError, TypeError),
+                    spin=lambda node: spin_events(node, node.finished_future))
 
 
 if __name__ == '__main__':

@@ -7,19 +7,26 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 import tempfile
-from typing import Any
+from typing import Any, Callable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
 
 from pam_sim.parameters import check_value
 
 __all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_config',
-           'Topics']
+           'refuse_invalid', 'run_node', 'spin_events', 'Topics']
 
 
 class Topics:
@@ -120,3 +127,87 @@ def refuse_invalid(config_type: type, prefix: str = ''):
         return SetParametersResult(successful=True)
 
     return callback
+
+
+#: Seconds between shutdown checks while a node spins (``spin_events``).
+SHUTDOWN_POLL = 0.2
+
+
+def spin_events(node: Node, until: Future | None = None) -> None:
+    """Spin ``node`` on rclpy's ``EventsExecutor`` until shutdown (or ``until`` completes).
+
+    The events executor costs a fraction of what ``rclpy.spin``'s ``SingleThreadedExecutor``
+    does per callback (bench/bench_cross_process.py at 100 Hz: each node process's CPU roughly
+    halved). Its ``spin()`` does not return on SIGINT, so it spins in slices of
+    :data:`SHUTDOWN_POLL`, between which the signal handlers of ``rclpy.init`` shut the context
+    down.
+    """
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    until = until if until is not None else Future()
+    try:
+        while node.context.ok() and not until.done():
+            executor.spin_until_future_complete(until, timeout_sec=SHUTDOWN_POLL)
+    finally:
+        executor.shutdown()
+
+
+def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | None = None,
+             startup_errors: tuple[type[BaseException], ...] = (ValueError,),
+             spin: Callable[[Node], None] = spin_events) -> int:
+    """Run one node as a console script: the ``main()`` shared by every pam_manipulator node.
+
+    ros2/demos talker style: :func:`prepare_ros_environment`, ``rclpy.init``, spin until
+    SIGINT, SIGTERM or shutdown, clean up in ``finally``.
+
+    Parameters
+    ----------
+    executable : str
+        Console-script name, the prefix of the error line.
+    make_node : callable
+        Builds the node; raising one of ``startup_errors`` there (a parameter outside its
+        range, a malformed model file) prints one line on stderr and returns exit code 2.
+    args : list of str, optional
+        Command line for ``rclpy.init`` (``--ros-args ...``); an unreadable ``--params-file``
+        or malformed ``--ros-args`` is also one line and exit code 2.
+    startup_errors : tuple of exception types
+        What counts as bad input at start (``ParameterException`` is always included).
+    spin : callable
+        Spins the node until it is done (default :func:`spin_events`).
+
+    Returns
+    -------
+    int
+        0 on a normal end (including a signal), 2 on bad input at start.
+    """
+    prepare_ros_environment()
+    try:
+        rclpy.init(args=args)
+    except RCLError as error:
+        print(f'{executable}: error: bad arguments: {_one_line(error)}', file=sys.stderr)
+        return 2
+    node = None
+    try:
+        try:
+            node = make_node()
+        except (ParameterException, *startup_errors) as error:
+            print(f'{executable}: error: {_one_line(error)}', file=sys.stderr)
+            return 2
+        spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        # A signal between two waits makes rclpy's next wait set (or a callback's rcl call)
+        # fail with RCLError instead of ExternalShutdownException; once the context is shut
+        # down that is the normal end, while the context is valid it is a fault.
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _one_line(error: BaseException) -> str:
+    return ' '.join(str(error).split())

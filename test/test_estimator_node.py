@@ -318,7 +318,8 @@ def test_unreadable_params_file_exits_2_without_traceback(tmp_path: Any, capfd: 
         out, err = capfd.readouterr()
         # rcl logs its own line first; ours is the last, naming the file
         assert out == '' and 'Traceback' not in err, (out, err)
-        assert err.strip().splitlines()[-1].startswith('mrls_estimator: bad arguments:'), err
+        last_line = err.strip().splitlines()[-1]
+        assert last_line.startswith('mrls_estimator: error: bad arguments:'), err
         assert str(path) in err
 
 
