@@ -5,4 +5,4 @@ source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 trap pam_clean_shm EXIT
 cd "$REPO_ROOT"
 if [ "$#" -eq 0 ]; then set -- -m "not slow"; fi
-python -m pytest -p no:cacheprovider "$@"
+python -m pytest -p no:cacheprovider -rsx "$@"
