@@ -21,7 +21,8 @@ REPORTED_PRESSURE = 1.01325e5 + 2.5e5
 
 @dataclass(frozen=True)
 class ArxPlantParams:
-    """Coefficients of ``A(q⁻¹) y(k) = q⁻ᵈ B(q⁻¹) u(k) + c`` (eq. 8; naming of ``ArxModel``).
+    """
+    Coefficients of ``A(q⁻¹) y(k) = q⁻ᵈ B(q⁻¹) u(k) + c`` (eq. 8; naming of ``ArxModel``).
 
     The defaults are the paper's MGA model (Table 1: a1 = -1.953, a2 = 0.9532, b1 = 3e-5,
     b2 = 1.9e-4), used with ``y`` in rad.
@@ -67,14 +68,14 @@ class ArxPlantParams:
 
     @classmethod
     def from_model(cls, model: ArxModel, **overrides: float) -> ArxPlantParams:
-        """The plant that realises ``model`` (output in rad), plus e.g. ``noise_std=...``."""
+        """Build the plant that realises ``model`` (output in rad), plus e.g. ``noise_std=...``."""
         model = model.in_unit('rad')
         return cls(a=model.a, b=model.b, delay=model.delay, integrator=model.integrator,
                    offset=model.offset, sample_time=model.sample_time,
                    input_offset=model.input_offset, **overrides)
 
     def to_model(self) -> ArxModel:
-        """The true model of this plant as the shared :class:`ArxModel`."""
+        """Return the true model of this plant as the shared :class:`ArxModel`."""
         return ArxModel(a=self.a, b=self.b, delay=self.delay, integrator=self.integrator,
                         offset=self.offset, sample_time=self.sample_time,
                         input_offset=self.input_offset)
@@ -86,7 +87,7 @@ class ArxPlantParams:
         return coefficients + ('offset', 'noise_std', 'load_input_gain')
 
     def with_change(self, name: str, value: float) -> ArxPlantParams:
-        """A copy with one changeable parameter set (``'a2'``, ``'offset'``, ...)."""
+        """Return a copy with one changeable parameter set (``'a2'``, ``'offset'``, ...)."""
         if name not in self.changeable_names():
             raise ConfigError(f'ARX plant cannot change {name!r}; allowed: '
                               f'{", ".join(self.changeable_names())}')
@@ -98,7 +99,8 @@ class ArxPlantParams:
 
 
 class ArxPlant:
-    """Simulate ``A y = q⁻ᵈ B u + c`` sample by sample with the PAM plant's interface.
+    """
+    Simulate ``A y = q⁻ᵈ B u + c`` sample by sample with the PAM plant's interface.
 
     ``step(v)`` holds the voltage ``v`` over ``[t_k, t_k+1)`` and returns ``y(k+1)``:
     ``y(k+1) = -a1 y(k) - ... - a_na y(k+1-na) + b1 u(k-d) + ... + b_nb u(k-d+1-nb) + c`` with
@@ -122,12 +124,12 @@ class ArxPlant:
 
     @property
     def params(self) -> ArxPlantParams:
-        """The parameters in force now (after any scheduled change)."""
+        """Return the parameters in force now (after any scheduled change)."""
         return self._params
 
     @property
     def model(self) -> ArxModel:
-        """The true model now."""
+        """Return the true model now."""
         return self._params.to_model()
 
     def reset(self) -> Measurement:

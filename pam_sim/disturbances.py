@@ -13,7 +13,8 @@ __all__ = ['LoadEvent', 'ParameterChange', 'DisturbanceSchedule']
 
 @dataclass(frozen=True)
 class LoadEvent:
-    """An external load torque switched on at ``time``.
+    """
+    An external load torque switched on at ``time``.
 
     Attributes
     ----------
@@ -26,6 +27,7 @@ class LoadEvent:
         How long the load acts [s] (``inf``: until the end of the run); it ends as a step.
     ramp_time : float
         Rise time of a linear ramp from 0 to ``torque`` [s]; 0 gives a step.
+
     """
 
     time: float
@@ -56,7 +58,8 @@ class LoadEvent:
 
 @dataclass(frozen=True)
 class ParameterChange:
-    """Set the plant parameter ``name`` to ``value`` from ``time`` [s] on (e.g. ``'inertia'``).
+    """
+    Set the plant parameter ``name`` to ``value`` from ``time`` [s] on (e.g. ``'inertia'``).
 
     The plant checks ``name`` and ``value`` against its own parameter specs when it is built.
     """
@@ -77,7 +80,8 @@ class ParameterChange:
 
 @dataclass(frozen=True)
 class DisturbanceSchedule:
-    """Everything a scenario does to the plant over time.
+    """
+    Everything a scenario does to the plant over time.
 
     Attributes
     ----------
@@ -88,6 +92,7 @@ class DisturbanceSchedule:
     changes : tuple of ParameterChange
         Parameter changes, applied in time order at the first sample period starting at or
         after their time.
+
     """
 
     loads: tuple[LoadEvent, ...] = ()
@@ -103,7 +108,7 @@ class DisturbanceSchedule:
 
     @property
     def has_loads(self) -> bool:
-        """True when some load varies with time (else the load is ``permanent_load``)."""
+        """Tell whether some load varies with time (else the load is ``permanent_load``)."""
         return bool(self.loads)
 
     def load_torque(self, t: float) -> float:
@@ -119,7 +124,8 @@ class DisturbanceSchedule:
                     permanent_load: float = 0.0, change_times: Sequence[float] = (),
                     change_names: Sequence[str] = (),
                     change_values: Sequence[float] = ()) -> DisturbanceSchedule:
-        """Build a schedule from parallel arrays (the shape ROS parameters take).
+        """
+        Build a schedule from parallel arrays (the shape ROS parameters take).
 
         ``load_durations`` and ``load_ramps`` may be empty (all loads permanent, all steps);
         otherwise every array of a group must have the same length. A duration of ``inf``

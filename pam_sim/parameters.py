@@ -1,4 +1,5 @@
-"""Declarative parameter specs for configuration dataclasses (ROS-free).
+"""
+Declarative parameter specs for configuration dataclasses (ROS-free).
 
 A configuration is a dataclass whose fields carry ``metadata=spec(...)``: unit, description and
 the valid range. The same spec validates the dataclass in the core (:func:`validate`) and becomes
@@ -22,7 +23,7 @@ class ConfigError(ValueError):
 def spec(unit: str, description: str, minimum: float | None = None,
          maximum: float | None = None, choices: tuple[str, ...] | None = None,
          exclusive_minimum: bool = False) -> dict[str, Any]:
-    """Metadata for a dataclass field: ``field(default=..., metadata=spec(...))``."""
+    """Build the metadata for a dataclass field, passed as ``metadata=`` to ``field``."""
     return {'unit': unit, 'description': description, 'minimum': minimum, 'maximum': maximum,
             'choices': choices, 'exclusive_minimum': exclusive_minimum}
 

@@ -1,4 +1,5 @@
-"""The simulated antagonistic PAM joint: valve, orifice flows, chambers, muscles, joint, encoder.
+"""
+The simulated antagonistic PAM joint: valve, orifice flows, chambers, muscles, joint, encoder.
 
 Signal chain (DESIGN.md "A plausible plant"), state ``x = (θ, ω, P1, P2, z)``:
 
@@ -58,7 +59,8 @@ _DEG = math.pi / 180.0
 
 @dataclass(frozen=True)
 class PamJointParams:
-    """Every physical and numerical constant of the simulated PAM joint (SI units).
+    """
+    Every physical and numerical constant of the simulated PAM joint (SI units).
 
     Starting figures are DESIGN.md's "A plausible plant"; each field's metadata gives its unit,
     source or reason, and valid range. Invalid values raise :class:`ConfigError`.
@@ -222,7 +224,8 @@ _FIXED_DURING_RUN = frozenset({'sample_time', 'integration_steps'})
 
 @dataclass(frozen=True)
 class Measurement:
-    """What the joint reports at the end of a sample period (see ``msg_conventions.md``).
+    """
+    What the joint reports at the end of a sample period (see ``msg_conventions.md``).
 
     ``velocity`` is the backward difference of the reported (quantised, noisy) angle over one
     period, as an encoder driver computes it; 0 at reset. ``true_position`` and
@@ -243,7 +246,8 @@ class Measurement:
 
 def orifice_flow_function(critical_ratio: float, linear_ratio: float,
                           choked_psi: float) -> Callable[[float, float], float]:
-    """Return ``flow(p_up, p_down) = p_up·ψ(p_down/p_up)`` [Pa], signed (negative = reverse).
+    """
+    Return ``flow(p_up, p_down) = p_up·ψ(p_down/p_up)`` [Pa], signed (negative = reverse).
 
     ISO 6358 form (choked below ``critical_ratio``, elliptic above it), with ψ falling linearly
     to 0 between ``linear_ratio`` and 1 (DESIGN.md). Mass flow = area·flow/√(RT).
@@ -270,7 +274,8 @@ def orifice_flow_function(critical_ratio: float, linear_ratio: float,
 
 
 class PamJointPlant:
-    """The simulated PAM joint; ``step(u)`` holds ``u`` [V] for one period and measures.
+    """
+    The simulated PAM joint; ``step(u)`` holds ``u`` [V] for one period and measures.
 
     Parameters
     ----------
@@ -281,6 +286,7 @@ class PamJointPlant:
         ``params`` here (unknown or out-of-range → :class:`ConfigError`).
     seed : int
         Seed of the measurement-noise generator (``numpy.random.default_rng``).
+
     """
 
     def __init__(self, params: PamJointParams, schedule: DisturbanceSchedule | None = None,
@@ -310,7 +316,7 @@ class PamJointPlant:
     # -- public API -------------------------------------------------------------------------
     @property
     def params(self) -> PamJointParams:
-        """The parameters in force now (after any scheduled change)."""
+        """Return the parameters in force now (after any scheduled change)."""
         return self._params
 
     @property
@@ -339,7 +345,8 @@ class PamJointPlant:
         return self._measure()
 
     def step(self, valve_voltage: float) -> Measurement:
-        """Hold ``valve_voltage`` [V] (saturated to the valve range) over one period.
+        """
+        Hold ``valve_voltage`` [V] (saturated to the valve range) over one period.
 
         A NaN voltage is held as the closed centre. Returns the measurement at the period's
         end.

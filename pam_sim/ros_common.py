@@ -1,4 +1,5 @@
-"""Conventions every pam_manipulator node shares: environment, topic names, QoS, parameters.
+"""
+Conventions every pam_manipulator node shares: environment, topic names, QoS, parameters.
 
 This is the only ROS-facing helper module; the algorithms never import it.
 """
@@ -53,7 +54,8 @@ RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 
 
 def prepare_ros_environment(isolate_domain: bool = False) -> None:
-    """Set the environment a pam_manipulator process needs before ``rclpy.init``.
+    """
+    Set the environment a pam_manipulator process needs before ``rclpy.init``.
 
     * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the caller chose a range (a lab
       running the joint across machines sets ``SUBNET`` explicitly).
@@ -86,7 +88,8 @@ def _descriptor(name: str, value: Any, meta: dict[str, Any]) -> ParameterDescrip
 
 
 def declare_config(node: Node, config: Any, prefix: str = '') -> Any:
-    """Declare every spec'd field of dataclass ``config`` as a parameter; return the config read.
+    """
+    Declare every spec'd field of dataclass ``config`` as a parameter; return the config read.
 
     Values come from ``--params-file`` / ``-p`` overrides, defaults from ``config``. Out-of-range
     values are refused (the exception names the parameter and the reason), here and later in
@@ -112,7 +115,7 @@ def declare_config(node: Node, config: Any, prefix: str = '') -> Any:
 
 
 def refuse_invalid(config_type: type, prefix: str = ''):
-    """An on-set-parameters callback refusing values outside the specs of ``config_type``."""
+    """Make an on-set-parameters callback refusing values outside the specs of ``config_type``."""
     metas = {prefix + f.name: dict(f.metadata) for f in dataclasses.fields(config_type)
              if 'description' in f.metadata}
 
@@ -134,7 +137,8 @@ SHUTDOWN_POLL = 0.2
 
 
 def spin_events(node: Node, until: Future | None = None) -> None:
-    """Spin ``node`` on rclpy's ``EventsExecutor`` until shutdown (or ``until`` completes).
+    """
+    Spin ``node`` on rclpy's ``EventsExecutor`` until shutdown (or ``until`` completes).
 
     The events executor costs a fraction of what ``rclpy.spin``'s ``SingleThreadedExecutor``
     does per callback (bench/bench_cross_process.py at 100 Hz: each node process's CPU roughly
@@ -155,7 +159,8 @@ def spin_events(node: Node, until: Future | None = None) -> None:
 def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | None = None,
              startup_errors: tuple[type[BaseException], ...] = (ValueError,),
              spin: Callable[[Node], None] = spin_events) -> int:
-    """Run one node as a console script: the ``main()`` shared by every pam_manipulator node.
+    """
+    Run one node as a console script: the ``main()`` shared by every pam_manipulator node.
 
     ros2/demos talker style: :func:`prepare_ros_environment`, ``rclpy.init``, spin until
     SIGINT, SIGTERM or shutdown, clean up in ``finally``.
@@ -179,6 +184,7 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
     -------
     int
         0 on a normal end (including a signal), 2 on bad input at start.
+
     """
     prepare_ros_environment()
     try:
