@@ -1,13 +1,14 @@
-"""The one ARX model type shared by identification, online estimation and control.
+r"""
+The one ARX model type shared by identification, online estimation and control.
 
 Naming, fixed once for the whole project (paper eqs. 5, 7, 8):
 
 .. math::
 
-    A(q^{-1})\\,y(k) = q^{-d} B(q^{-1})\\,u(k) + c + e(k)
+    A(q^{-1})\,y(k) = q^{-d} B(q^{-1})\,u(k) + c + e(k)
 
-    A = 1 + a_1 q^{-1} + \\dots + a_{n_a} q^{-n_a}, \\qquad
-    B = b_1 q^{-1} + \\dots + b_{n_b} q^{-n_b}
+    A = 1 + a_1 q^{-1} + \dots + a_{n_a} q^{-n_a}, \qquad
+    B = b_1 q^{-1} + \dots + b_{n_b} q^{-n_b}
 
 so ``y(k) = -a1 y(k-1) - ... + b1 u(k-d-1) + ... + c`` (eq. 8).  ``delay`` is the paper's ``d``
 (``T`` in eq. 5): the number of samples *beyond* the one-sample lag that ``b1`` already carries.
@@ -38,7 +39,8 @@ class ModelError(ValueError):
 
 @dataclass(frozen=True)
 class ArxModel:
-    """A discrete-time ARX model ``A y = q^-d B u + c`` (see module docstring for naming).
+    """
+    A discrete-time ARX model ``A y = q^-d B u + c`` (see module docstring for naming).
 
     Attributes
     ----------
@@ -65,6 +67,7 @@ class ArxModel:
         ``σ²``, the variance of the equation error ``e(k)`` (of ``Δy`` with an integrator)
         [output unit²] when the estimator gives one; ``covariance / noise_variance`` is the
         unnormalised ``(ΦᵀΦ)⁻¹`` that seeds the recursive estimator (eqs. 13–15).
+
     """
 
     a: tuple[float, ...]
@@ -110,7 +113,7 @@ class ArxModel:
 
     @property
     def nb(self) -> int:
-        """Number of ``B`` coefficients."""
+        """Return the number of ``B`` coefficients."""
         return len(self.b)
 
     def parameter_names(self, with_offset: bool = False) -> list[str]:
@@ -124,7 +127,7 @@ class ArxModel:
         return np.array(values, dtype=float)
 
     def with_parameters(self, theta: np.ndarray, with_offset: bool = False) -> ArxModel:
-        """A copy with coefficients taken from a parameter vector (inverse of the above)."""
+        """Return a copy with coefficients taken from a parameter vector (inverse of the above)."""
         theta = np.asarray(theta, dtype=float)
         expected = self.na + self.nb + (1 if with_offset else 0)
         if theta.shape != (expected,):
@@ -152,11 +155,11 @@ class ArxModel:
         return np.roots(self.full_a_polynomial())
 
     def zeros(self) -> np.ndarray:
-        """Roots of ``B``: the model's finite zeros (``b1 z^(nb-1) + ... + b_nb``)."""
+        """Return the roots of ``B``: the model's finite zeros, of ``b1 z^(nb-1) + ... + b_nb``."""
         return np.roots(self.b) if self.nb > 1 else np.array([])
 
     def dc_gain(self) -> float:
-        """Static gain ``B(1)/A(1)`` [output unit / input unit]; ``inf`` for an integrator."""
+        """Return the static gain ``B(1)/A(1)`` [output / input unit]; ``inf`` if integrating."""
         a_sum = float(np.sum(self.full_a_polynomial()))
         b_sum = float(np.sum(self.b))
         if abs(a_sum) < 1e-15:
@@ -165,7 +168,8 @@ class ArxModel:
 
     # -- time and frequency response -------------------------------------------------------
     def simulate(self, u: np.ndarray, y_initial: np.ndarray | None = None) -> np.ndarray:
-        """Free-run (output-error) simulation for input deviations ``u`` [input unit].
+        """
+        Free-run (output-error) simulation for input deviations ``u`` [input unit].
 
         ``y_initial`` gives the first ``na`` (+1 with an integrator) outputs, which are used as
         the initial conditions; by default the model starts at rest at zero.
@@ -192,7 +196,8 @@ class ArxModel:
         return y
 
     def predict(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """One-step-ahead prediction (equation error) from measured ``y`` and inputs ``u``.
+        """
+        One-step-ahead prediction (equation error) from measured ``y`` and inputs ``u``.
 
         Returns ``y_hat`` with ``y_hat[k] = y[k]`` for the first samples that lack history.
         """
@@ -216,7 +221,7 @@ class ArxModel:
         return h
 
     def in_unit(self, output_unit: str) -> ArxModel:
-        """The same model with ``y`` in ``'rad'`` or ``'deg'`` (scales B, c, covariance, σ²)."""
+        """Return the model with ``y`` in ``'rad'`` or ``'deg'`` (B, c, covariance, σ² scaled)."""
         if output_unit == self.output_unit:
             return self
         scale = np.degrees(1.0) if output_unit == 'deg' else np.radians(1.0)

@@ -1,4 +1,5 @@
-"""Read and write identified models as ROS 2 parameter files (``--params-file``).
+"""
+Read and write identified models as ROS 2 parameter files (``--params-file``).
 
 The file format, also given in ``msg_conventions.md``::
 
@@ -42,7 +43,7 @@ MODEL_PARAMETER_PREFIX = 'model'
 
 
 def model_to_parameters(model: ArxModel) -> dict[str, Any]:
-    """The ``model:`` mapping of a parameter file for ``model``."""
+    """Build the ``model:`` mapping of a parameter file for ``model``."""
     params: dict[str, Any] = {
         'a': [float(v) for v in model.a],
         'b': [float(v) for v in model.b],
