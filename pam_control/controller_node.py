@@ -1,4 +1,5 @@
-"""The ``mvc_controller`` node: a self-tuning control law (MVC, GPC or PID) over topics.
+"""
+The ``mvc_controller`` node: a self-tuning control law (MVC, GPC or PID) over topics.
 
 A thin shell around the laws of :mod:`pam_control.laws`: once per ``joint_states`` sample it
 takes the angle ``y(t_k)``, the reference over the horizon (from ``reference_preview``, indexed
@@ -35,7 +36,8 @@ __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
 
 
 class ReferencePreview:
-    """The newest known future reference, sampled by absolute time.
+    """
+    The newest known future reference, sampled by absolute time.
 
     ``times`` [s] strictly increasing, ``positions`` [rad]; a request beyond either end is held
     at the end value (and reported), so any preview that covers the horizon gives the same
@@ -72,18 +74,19 @@ class ReferencePreview:
 
     @classmethod
     def constant(cls, time: float, position: float) -> ReferencePreview:
-        """A single set-point from ``reference``, held for all later times."""
+        """Make a single set-point from ``reference``, held for all later times."""
         return cls(np.array([time]), np.array([position]))
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, bool]:
-        """r at ``times`` (linear interpolation), and whether any time lay beyond the preview."""
+        """Return r at ``times`` interpolated, and whether any time lay beyond the preview."""
         tolerance = 1e-6
         covered = times[0] >= self.times[0] - tolerance and times[-1] <= self.times[-1] + tolerance
         return np.interp(times, self.times, self.positions), not covered
 
 
 class MvcControllerNode(Node):
-    """Self-tuning joint controller: ``joint_states`` + reference + model → ``valve_command``.
+    """
+    Self-tuning joint controller: ``joint_states`` + reference + model → ``valve_command``.
 
     Parameters
     ----------
@@ -94,6 +97,7 @@ class MvcControllerNode(Node):
     ------
     ValueError
         A parameter outside its range, or a malformed model file, at start.
+
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -178,7 +182,7 @@ class MvcControllerNode(Node):
 
     @property
     def law(self) -> ControlLaw:
-        """The active control law (for tests and in-process tools)."""
+        """Return the active control law, for tests and in-process tools."""
         return self._law
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:

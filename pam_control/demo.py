@@ -1,4 +1,5 @@
-"""``pam_demo``: the whole story on the simulated joint, from a PRBS bag to a Markdown report.
+"""
+``pam_demo``: the whole story on the simulated joint, from a PRBS bag to a Markdown report.
 
 Usage::
 
@@ -69,7 +70,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command-line interface of ``pam_demo``."""
+    """Build the command-line interface of ``pam_demo``."""
     parser = _Parser(prog=PROG, description='Record a PRBS experiment, identify the joint '
                      '(LS, GA, MGA), run the paper\'s scenarios with each control law and '
                      'write a Markdown report.')

@@ -1,4 +1,5 @@
-"""The ``mrls_estimator`` node: online ARX estimation (paper eqs. 13-20) over topics.
+"""
+The ``mrls_estimator`` node: online ARX estimation (paper eqs. 13-20) over topics.
 
 A thin shell around :class:`pam_control.mrls.MrlsEstimator`: it pairs each ``joint_states``
 sample ``y(k)`` with the ``valve_applied`` voltage received before it (the voltage held over
@@ -58,12 +59,14 @@ _MODEL_KEYS = {
 
 
 def declare_model(node: Node) -> ArxModel | None:
-    """Declare the ``model.*`` parameters of a model file; return the model, or None if unset.
+    """
+    Declare the ``model.*`` parameters of a model file; return the model, or None if unset.
 
     Raises
     ------
     ModelError
         When some ``model.*`` keys are given but they do not make a valid model.
+
     """
     values: dict[str, Any] = {}
     for key, text in _MODEL_KEYS.items():
@@ -86,7 +89,7 @@ def _layout(names: tuple[str, ...]) -> MultiArrayLayout:
 
 
 def labelled_array(names: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
-    """A ``Float64MultiArray`` whose ``layout.dim[0].label`` is the comma-separated names."""
+    """Make a ``Float64MultiArray`` whose ``layout.dim[0].label`` is the comma-separated names."""
     if len(names) != len(values):
         raise ModelError(f'{len(names)} labels for {len(values)} values')
     return Float64MultiArray(layout=_layout(tuple(names)),
@@ -114,7 +117,7 @@ class LabelledPublisher:
 
 
 def read_labelled_array(message: Float64MultiArray) -> dict[str, float]:
-    """The name → value mapping of a labelled array; raises :class:`ModelError` if malformed."""
+    """Return the name → value mapping of a labelled array(:class:`ModelError` if bad)."""
     if not message.layout.dim:
         raise ModelError('labelled array has no layout.dim[0].label')
     names = [name.strip() for name in message.layout.dim[0].label.split(',')]
@@ -131,7 +134,8 @@ def model_to_message(model: ArxModel, with_offset: bool) -> Float64MultiArray:
 
 
 def model_from_message(message: Float64MultiArray, template: ArxModel) -> ArxModel:
-    """Rebuild a model from ``arx_params`` with the structure (d, Δ, Ts, units) of ``template``.
+    """
+    Rebuild a model from ``arx_params`` with the structure (d, Δ, Ts, units) of ``template``.
 
     The orders ``na``, ``nb`` and the presence of ``c`` come from the labels; a label set that is
     not ``a1..a_na, b1..b_nb[, c]`` in that order, or a non-finite value, raises ModelError.
@@ -159,7 +163,8 @@ RESTART_SAMPLES = 3
 
 @dataclasses.dataclass(frozen=True)
 class JointSample:
-    """One accepted joint state: time [s], angle [rad], angular velocity [rad/s].
+    """
+    One accepted joint state: time [s], angle [rad], angular velocity [rad/s].
 
     ``restarted``: the first accepted sample of a new run (stamps went back by more than
     :data:`RESTART_JUMP`, :data:`RESTART_SAMPLES` times in a row); the history of the previous
@@ -183,7 +188,8 @@ class JointStateFilter:
         self._new_run: list[float] = []     # stamps of a possible new run, oldest first [s]
 
     def accept(self, message: JointState) -> tuple[JointSample | None, str]:
-        """The sample, or None and the reason it was dropped (counted in ``dropped``).
+        """
+        Return the sample, or None and the reason it was dropped (counted in ``dropped``).
 
         A restarted sample comes with the reason (for a warning) and counts in ``restarts``.
         """
@@ -196,7 +202,8 @@ class JointStateFilter:
         return sample, reason
 
     def read(self, message: JointState) -> tuple[JointSample | None, str]:
-        """The sample, or None and why it is malformed: no time-order check, nothing counted.
+        """
+        Return the sample, or None and why it is malformed: no time-order check, nothing counted.
 
         For messages taken one at a time, such as set-points.
         """
@@ -256,7 +263,8 @@ def _diagnostic_labels(fields: tuple[str, ...]) -> tuple[str, ...]:
 
 
 class MrlsEstimatorNode(Node):
-    """Online MRLS estimation of the joint's ARX model from ``joint_states`` and ``valve_applied``.
+    """
+    Online MRLS estimation of the joint's ARX model from ``joint_states`` and ``valve_applied``.
 
     Parameters
     ----------
@@ -267,6 +275,7 @@ class MrlsEstimatorNode(Node):
     ------
     ValueError
         A parameter outside its range, or a malformed model file, at start.
+
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -316,11 +325,11 @@ class MrlsEstimatorNode(Node):
 
     @property
     def estimator(self) -> MrlsEstimator:
-        """The estimator core (for tests and in-process tools)."""
+        """Return the estimator core (for tests and in-process tools)."""
         return self._estimator
 
     def _continued(self, config: MrlsConfig) -> MrlsEstimator:
-        """A fresh recursion with ``config`` from the current estimate and covariance."""
+        """Make a fresh recursion with ``config`` from the current estimate and covariance."""
         # The model carries σ² C with its σ², so the new core starts from the same C.
         return MrlsEstimator(self._estimator.model, config)
 

@@ -1,4 +1,5 @@
-"""``pam_experiment``: run scenarios through the whole loop in one process; record, measure, plot.
+"""
+``pam_experiment``: run scenarios through the whole loop in one process; record, measure, plot.
 
 Usage::
 
@@ -107,7 +108,7 @@ class RunResult:
 
     @property
     def speed(self) -> float:
-        """Simulated seconds per wall-clock second."""
+        """Return the simulated seconds per wall-clock second."""
         return self.metrics.duration / self.wall_seconds if self.wall_seconds > 0 else math.inf
 
     def summary(self) -> dict[str, Any]:
@@ -287,7 +288,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
                  controller_overrides: Mapping[str, Any] | None = None,
                  simulator_overrides: Mapping[str, Any] | None = None,
                  preview_decimation: int = 10, log: bool = True) -> RunResult | LoopTiming:
-    """Run ``scenario`` with control law ``law`` through the whole loop in this process.
+    """
+    Run ``scenario`` with control law ``law`` through the whole loop in this process.
 
     Parameters
     ----------
@@ -327,6 +329,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     ------
     ExperimentError
         A node refused its parameters, or the loop did not reach the end within the timeout.
+
     """
     import rclpy
     from rclpy.context import Context
@@ -521,7 +524,7 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 
 
 def comparison_table(results: Sequence[RunResult]) -> str:
-    """A Markdown table of the headline figures, one row per scenario and law."""
+    """Format a Markdown table of the headline figures, one row per scenario and law."""
     lines = ['| scenario | law | RMS [deg] | max [deg] | overshoot [%] | settling [s] | '
              's.s. error [deg] | recovery [s] | effort [V rms] | saturated | fallback | '
              'diverged |',
@@ -554,7 +557,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command-line interface of ``pam_experiment``."""
+    """Build the command-line interface of ``pam_experiment``."""
     parser = _Parser(
         prog=PROG, description='Run scenarios through the whole loop (joint_sim lockstep, '
         'mrls_estimator, mvc_controller, trajectory_generator, bag_recorder) in one process; '

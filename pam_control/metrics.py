@@ -1,4 +1,5 @@
-"""Closed-loop performance figures from sampled reference, angle and valve voltage (ROS-free).
+"""
+Closed-loop performance figures from sampled reference, angle and valve voltage (ROS-free).
 
 The figures the paper shows qualitatively (Figures 10–15) and issue 4 sets targets for: RMS and
 maximum tracking error, per step the overshoot and the 2 % settling time and steady-state error,
@@ -196,7 +197,8 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
              voltage: Sequence[float], *, step_times: Sequence[float] = (),
              disturbances: Sequence[tuple[float, str]] = (),
              config: MetricsConfig | None = None) -> TrackingMetrics:
-    """Performance figures of one run sampled at ``time`` [s].
+    """
+    Compute the performance figures of one run sampled at ``time`` [s].
 
     Parameters
     ----------
@@ -220,6 +222,7 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     ``max(recovery_band, max |e| over recovery_reference_window before the event)``, so a run
     that tracks a sine with some error is judged against its own error before the event. Control
     effort is ``rms(u - valve_centre)`` and ``mean |Δu|``.
+
     """
     config = config or MetricsConfig()
     validate(config)

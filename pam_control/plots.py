@@ -15,7 +15,8 @@ __all__ = ['RunSeries', 'plot_run', 'plot_comparison']
 
 
 class RunSeries:
-    """The sampled signals of one run, in SI (rad, V, s).
+    """
+    The sampled signals of one run, in SI (rad, V, s).
 
     Attributes
     ----------
@@ -27,6 +28,7 @@ class RunSeries:
         Names of the columns of ``parameters`` (``a1, a2, b1, b2, ...``).
     load : numpy.ndarray
         External load torque per sample [N·m] (empty: not recorded).
+
     """
 
     def __init__(self, time: np.ndarray, reference: np.ndarray, angle: np.ndarray,
@@ -49,7 +51,8 @@ def _events(axis, events: Sequence[tuple[float, str]]) -> None:
 
 def plot_run(series: RunSeries, path: Path | str, title: str,
              events: Sequence[tuple[float, str]] = ()) -> Path:
-    """Write the panels of one run (angle, error, valve voltage, A and B estimates) as PNG.
+    """
+    Write the panels of one run (angle, error, valve voltage, A and B estimates) as PNG.
 
     Angles are shown in degrees, the paper's unit; dotted red lines mark disturbance events.
     """

@@ -1,4 +1,5 @@
-"""Experiment scenario files: trajectory, disturbances, plant and node overrides (ROS-free).
+"""
+Experiment scenario files: trajectory, disturbances, plant and node overrides (ROS-free).
 
 A scenario file (``params/scenarios/<name>.yaml``)::
 
@@ -77,12 +78,12 @@ class Scenario:
 
     @property
     def schedule(self) -> DisturbanceSchedule:
-        """The disturbance schedule joint_sim builds from the ``disturbance`` section."""
+        """Return the disturbance schedule joint_sim builds from the ``disturbance`` section."""
         return DisturbanceSchedule.from_arrays(**self.disturbance)
 
     @property
     def open_loop(self) -> bool:
-        """True for a PRBS run: no controller, the generator drives the valve."""
+        """Tell whether this is a PRBS run: no controller, the generator drives the valve."""
         return self.trajectory.mode == 'prbs'
 
     def disturbance_events(self) -> list[tuple[float, str]]:
@@ -214,7 +215,7 @@ def load_scenario(path: Path | str) -> Scenario:
 
 
 def find_scenario(name_or_path: str) -> Scenario:
-    """A scenario by file path, or by name from the package's ``params/scenarios``."""
+    """Load a scenario by file path, or by name from the package's ``params/scenarios``."""
     candidate = Path(name_or_path)
     if candidate.suffix in ('.yaml', '.yml') or candidate.exists():
         return load_scenario(candidate)

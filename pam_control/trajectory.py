@@ -1,4 +1,5 @@
-"""Reference trajectories and PRBS valve excitation as pure functions of time (ROS-free).
+"""
+Reference trajectories and PRBS valve excitation as pure functions of time (ROS-free).
 
 Every shape is a function ``t -> (position, velocity)`` that accepts a float or an array, so the
 preview of the future reference (``r(t0 + i·Ts)``, i = 0..H) is the function itself evaluated
@@ -122,12 +123,14 @@ def check_config(config: TrajectoryConfig) -> None:
 
 
 class Trajectory:
-    """The reference ``r(t)`` and ``ṙ(t)`` of one configuration, clipped to the joint's range.
+    """
+    The reference ``r(t)`` and ``ṙ(t)`` of one configuration, clipped to the joint's range.
 
     Parameters
     ----------
     config : TrajectoryConfig
         Shape and limits; checked with :func:`check_config`.
+
     """
 
     def __init__(self, config: TrajectoryConfig) -> None:
@@ -147,7 +150,7 @@ class Trajectory:
         return self.sample(t)[0]
 
     def step_times(self) -> tuple[float, ...]:
-        """Times [s] at which the reference jumps (for per-step metrics)."""
+        """Return the times [s] at which the reference jumps (for per-step metrics)."""
         c = self.config
         if c.mode == 'ladder':
             return tuple(c.ladder_step_times)
@@ -183,7 +186,8 @@ class Trajectory:
 
 
 def lfsr_sequence(register_length: int, seed: int) -> np.ndarray:
-    """One period (``2^n - 1`` bits, values 0/1) of a maximal-length Fibonacci LFSR.
+    """
+    One period (``2^n - 1`` bits, values 0/1) of a maximal-length Fibonacci LFSR.
 
     The initial register state is ``seed mod (2^n - 1) + 1`` (never the all-zero lock-up state),
     so every seed gives a cyclic shift of the same m-sequence.
@@ -206,7 +210,8 @@ def lfsr_sequence(register_length: int, seed: int) -> np.ndarray:
 
 
 class PrbsExcitation:
-    """Open-loop PRBS valve voltage ``u(t) = prbs_offset ± prbs_amplitude`` [V].
+    """
+    Open-loop PRBS valve voltage ``u(t) = prbs_offset ± prbs_amplitude`` [V].
 
     Bit ``k = floor(t / prbs_bit_time)`` (t ≥ 0) of the LFSR m-sequence, repeated with period
     ``2^n - 1`` bits; before t = 0 the valve holds ``prbs_offset``.
@@ -228,10 +233,10 @@ class PrbsExcitation:
 
 
 def make_trajectory(config: TrajectoryConfig) -> Trajectory:
-    """The :class:`Trajectory` of ``config`` (raises :class:`TrajectoryError` if invalid)."""
+    """Make the :class:`Trajectory` of ``config`` (raises :class:`TrajectoryError` if invalid)."""
     return Trajectory(config)
 
 
 def preview_times(t0: float, sample_time: float, horizon: int) -> np.ndarray:
-    """Times ``t0 + i·Ts`` [s], i = 0..H, of a reference preview."""
+    """Return the times ``t0 + i·Ts`` [s], i = 0..H, of a reference preview."""
     return t0 + sample_time * np.arange(horizon + 1)

@@ -45,7 +45,8 @@ class GeneratorConfig:
 
 
 class TrajectoryGeneratorNode(Node):
-    """Publish ``reference`` + ``reference_preview`` every Ts, or PRBS on ``valve_command``.
+    """
+    Publish ``reference`` + ``reference_preview`` every Ts, or PRBS on ``valve_command``.
 
     Modes ``ladder``, ``sine``, ``step``, ``waypoints``: a timer on the node clock (simulation
     time under ``use_sim_time``) publishes, for ``t0 = now()``, ``reference`` (JointState with
@@ -99,7 +100,7 @@ class TrajectoryGeneratorNode(Node):
 
     @property
     def shape(self) -> TrajectoryConfig:
-        """The trajectory configuration in force."""
+        """Return the trajectory configuration in force."""
         return self._shape
 
     def _build(self) -> None:
