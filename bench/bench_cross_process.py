@@ -1,4 +1,5 @@
-"""Cross-process loop latency and the highest loop rate of the four node processes, beside a ping.
+"""
+Cross-process loop latency and the highest loop rate of the four node processes, beside a ping.
 
 Run: ``.venv/bin/python bench/bench_cross_process.py [--quick] [--seconds 60]
 [--rates 100,250,500,750,1000] [--law gpc] [--transport udp|default] [--profile 500]``
@@ -178,7 +179,8 @@ def load_records(path: Path) -> Records:
 
 
 def observer_process(path: Path) -> int:
-    """Subprocess mode: record until SIGINT, then save to ``path``.
+    """
+    Subprocess mode: record until SIGINT, then save to ``path``.
 
     Prints ``bench observer up`` once its node exists and ``bench ready <ns>`` (the arrival of
     the first valve_command) once commands, samples and pings all arrive.
@@ -214,7 +216,7 @@ def observer_process(path: Path) -> int:
 
 
 def cpu_seconds(pid: int) -> float | None:
-    """utime + stime of a process [s] (None once it has gone)."""
+    """Return utime + stime of a process [s] (None once it has gone)."""
     try:
         fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
     except OSError:
@@ -525,7 +527,7 @@ def ping_publisher(seconds: float) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the sweep and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--seconds', type=float, default=60.0,
                         help='measured window per rate [s] (default 60: the goal\'s definition)')
     parser.add_argument('--quick', action='store_true', help='5 s per rate')

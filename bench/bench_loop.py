@@ -1,4 +1,5 @@
-"""Lockstep loop speed: the four nodes in one process beside the plain-Python core loop.
+"""
+Lockstep loop speed: the four nodes in one process beside the plain-Python core loop.
 
 Run: ``source scripts/env.sh && python bench/bench_loop.py [--duration 10] [--repeats 3]``.
 
@@ -84,7 +85,8 @@ def core_loop(scenario, model) -> tuple[float, float]:
 
 def ros_loop(scenario, model, executor: str, full: bool,
              decimation: int = 1) -> tuple[float, float]:
-    """Wall and CPU seconds of the node loop (``full``: with logger and bag).
+    """
+    Wall and CPU seconds of the node loop (``full``: with logger and bag).
 
     ``decimation``: the pressures, load torque and both diagnostics topics every n-th sample.
     """
@@ -106,7 +108,7 @@ def ros_loop(scenario, model, executor: str, full: bool,
 
 def main() -> int:
     """Run every case and print its figures."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--duration', type=float, default=10.0, help='simulated seconds')
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--decimation', type=int, default=10,

@@ -1,4 +1,5 @@
-"""How many times faster than real time the plant cores simulate, beside a naive numpy RK4.
+"""
+How many times faster than real time the plant cores simulate, beside a naive numpy RK4.
 
 Run: ``python bench/bench_plant.py [--seconds 20] [--repeats 3]``. The input is a PRBS of
 ±0.2 V around 5 V with 50 ms bits (the identification excitation of DESIGN.md), Ts = 10 ms,
@@ -105,7 +106,7 @@ def best_time(run, repeats: int) -> float:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--seconds', type=float, default=20.0, help='simulated time [s]')
     parser.add_argument('--repeats', type=int, default=3, help='best of this many runs')
     args = parser.parse_args()

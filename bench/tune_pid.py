@@ -49,7 +49,7 @@ DESIGN_GAINS = {'kp': math.degrees(0.015), 'ki': math.degrees(0.005),
 
 def figures(law: str, fields: dict[str, Any], model: ArxModel | None = None,
             runs: tuple[str, ...] = ('ladder', 'sine', 'load')) -> dict[str, float]:
-    """The issue-4 figures [%, s, deg] of ``law`` with ``fields`` (inf: never)."""
+    """Compute the issue-4 figures [%, s, deg] of ``law`` with ``fields`` (inf: never)."""
     def metrics(reference: Any, duration: float, load: LoadEvent | None = None) -> Any:
         return run_core_loop(law, model, reference, duration, adaptive=model is not None,
                              load=load, law_fields=fields).metrics
@@ -72,7 +72,7 @@ def cost(fig: dict[str, float]) -> float:
 
 
 def pid(**fields: Any) -> tuple[str, dict[str, Any]]:
-    """The PID with ``fields``, everything else as ``DESIGN_GAINS`` (``figures``' arguments)."""
+    """Make the PID with ``fields``, everything else as ``DESIGN_GAINS`` for ``figures``."""
     return 'pid', {**DESIGN_GAINS, **fields}
 
 
