@@ -1,4 +1,5 @@
-"""Run pam_manipulator console scripts as subprocesses on a domain of their own, and watch them.
+"""
+Run pam_manipulator console scripts as subprocesses on a domain of their own, and watch them.
 
 Every process started here gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, the test's own
 ``ROS_DOMAIN_ID``, ``ROS_LOG_DIR`` under the test's ``tmp_path`` and unbuffered output captured to
@@ -45,7 +46,7 @@ _domain_counter = itertools.count()
 
 
 def script_path(name: str) -> Path:
-    """The console script ``name`` in the project's virtual environment (or beside python)."""
+    """Find the console script ``name`` in the project's virtual environment (or beside python)."""
     for folder in (VENV_BIN, Path(sys.executable).parent):
         candidate = folder / name
         if candidate.exists():
@@ -54,7 +55,7 @@ def script_path(name: str) -> Path:
 
 
 def missing_scripts(names: Iterable[str]) -> list[str]:
-    """The scripts among ``names`` that are absent or whose module has not landed yet."""
+    """Return the scripts among ``names`` that are absent or whose module has not landed yet."""
     missing = []
     for name in names:
         module = SCRIPT_MODULES.get(name)
@@ -97,7 +98,8 @@ _held_domains: dict[int, IO[str]] = {}
 
 
 def allocate_domain_id() -> int:
-    """A ROS domain id no participant on this machine is using, reserved for this process.
+    """
+    Pick a ROS domain id no participant on this machine is using, reserved for this process.
 
     Taken from :data:`PRIVATE_DOMAINS`, where the other test sessions of this machine do not
     go. A domain is skipped while any of its UDP ports (Fast DDS binds ``7400 + 250·id`` ..
@@ -243,7 +245,8 @@ class ManagedProcess:
 
 
 class ProcessHarness:
-    """Start, signal and reap console-script subprocesses of one test.
+    """
+    Start, signal and reap console-script subprocesses of one test.
 
     Use as a context manager; on exit every process still running gets SIGINT, then SIGKILL,
     and the shared-memory segments the test left behind are removed.
@@ -261,7 +264,7 @@ class ProcessHarness:
         self._counts: dict[str, int] = {}
 
     def env(self, extra: dict[str, str] | None = None) -> dict[str, str]:
-        """The environment for a subprocess: loopback, this test's domain, logs in tmp."""
+        """Build the environment for a subprocess: loopback, this test's domain, logs in tmp."""
         env = dict(os.environ)
         env.update({
             'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
@@ -347,7 +350,8 @@ class Received:
 
 
 class Observer:
-    """An rclpy node in the test process, on a private context in ``domain_id``, spun in a thread.
+    """
+    An rclpy node in the test process, on a private context in ``domain_id``, spun in a thread.
 
     ``subscribe(topic, type)`` records every message with its receive time; ``publisher(...)``
     gives publishers for injecting input. :meth:`close` shuts the executor down and joins the
@@ -399,7 +403,7 @@ class Observer:
             msg_type, topic, QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE))
 
     def received(self, topic: str, since: float = 0.0) -> list[Received]:
-        """A copy of what arrived on ``topic`` at or after monotonic time ``since``."""
+        """Return a copy of what arrived on ``topic`` at or after monotonic time ``since``."""
         with self.lock:
             return [r for r in self.messages.get(topic, []) if r.time >= since]
 
@@ -500,7 +504,8 @@ def stamp_seconds(message: Any) -> float:
 
 
 def read_bag(path: Path) -> dict[str, list[tuple[int, Any]]]:
-    """Every message of the bag at ``path`` (rosbags AnyReader): topic → [(log time ns, msg)].
+    """
+    Every message of the bag at ``path`` (rosbags AnyReader): topic → [(log time ns, msg)].
 
     Deserialises with the message definition's own reader, which tolerates Fast CDR's four
     padding bytes after an empty last sequence (RUNTIME.md).

@@ -1,4 +1,5 @@
-"""The ``mvc_controller`` node over real DDS, closing loops with a test-side ARX plant.
+"""
+The ``mvc_controller`` node over real DDS, closing loops with a test-side ARX plant.
 
 The plant side publishes ``joint_states`` (y(k)), waits for the node's ``valve_command`` and
 steps an :class:`~pam_sim.arx_plant.ArxPlant` with it: the lockstep of msg_conventions.md
@@ -119,8 +120,12 @@ def close_loop(side: ControllerSide, samples: int, seed: int = 0) -> np.ndarray:
 
 
 def test_holds_5v_without_model_says_so_once_then_controls(loop: Any, capfd: Any) -> None:
-    """gpc, adaptive: 5 V and holding=1 until arx_params arrive; then it acts on them; when
-    they stop for longer than model_timeout it keeps the last model and says so once."""
+    """
+    Adaptive gpc waits for a model, acts on it, and keeps the last one.
+
+    gpc, adaptive: 5 V and holding=1 until arx_params arrive; then it acts on them; when
+    they stop for longer than model_timeout it keeps the last model and says so once.
+    """
     from pam_control.estimator_node import model_to_message
 
     controller, side = loop({'law': 'gpc', 'model_timeout': 0.2})
@@ -152,7 +157,8 @@ def test_no_reference_holds_5v(loop: Any, capfd: Any) -> None:
 
 
 def test_pid_closes_the_loop_over_topics(loop: Any) -> None:
-    """pid (no model needed): the plant reaches 0.2 rad within 2 % in 4 s and stays there.
+    """
+    Law pid (no model needed): the plant reaches 0.2 rad within 2 % in 4 s and stays there.
 
     Gains for this plant (crossover near 10 rad/s, below its 10.5 rad/s lag; a slow integral).
     """
@@ -166,8 +172,12 @@ def test_pid_closes_the_loop_over_topics(loop: Any) -> None:
 
 
 def test_fixed_model_gpc_uses_the_file_model(loop: Any) -> None:
-    """gpc with adaptive: false runs on model.* from the start, ignores arx_params (a wrong
-    model is published), and reaches the set-point of a preview that ended long before."""
+    """
+    Fixed-model gpc ignores arx_params and reaches a set-point held past its preview.
+
+    gpc with adaptive: false runs on model.* from the start, ignores arx_params (a wrong
+    model is published), and reaches the set-point of a preview that ended long before.
+    """
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -233,8 +243,12 @@ def test_valid_parameter_takes_effect(loop: Any) -> None:
 
 
 def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
-    """NaN/inf angles, empty or foreign JointStates, old stamps, bad references, previews and
-    arx_params are dropped and counted; every command stays finite in [0, 10] V."""
+    """
+    Garbage inputs to the controller are dropped and counted, commands stay in range.
+
+    NaN/inf angles, empty or foreign JointStates, old stamps, bad references, previews and
+    arx_params are dropped and counted; every command stays finite in [0, 10] V.
+    """
     from builtin_interfaces.msg import Duration
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -288,8 +302,12 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
 
 
 def test_out_of_order_reference_dropped_counted_and_warned(loop: Any, capfd: Any) -> None:
-    """A reference stamped before the newest one is dropped (counted, one throttled warning);
-    the controller keeps acting on the newest set-point (the error in its diagnostics)."""
+    """
+    An out-of-order reference is dropped.
+
+    A reference stamped before the newest one is dropped (counted, one throttled warning);
+    the controller keeps acting on the newest set-point (the error in its diagnostics).
+    """
     controller, side = loop({'law': 'pid'})
     side.set_point(0.1, 2.0)
     side.set_point(0.3, 2.1)
@@ -308,8 +326,12 @@ def test_out_of_order_reference_dropped_counted_and_warned(loop: Any, capfd: Any
 
 
 def test_preview_is_indexed_by_time() -> None:
-    """Any preview covering t_k .. t_k + H·Ts gives the same reference; past its end the last
-    value is held and reported."""
+    """
+    The reference preview is sampled by absolute time.
+
+    Any preview covering t_k .. t_k + H·Ts gives the same reference; past its end the last
+    value is held and reported.
+    """
     from pam_control.controller_node import ReferencePreview
 
     def ramp(t0: float, points: int) -> ReferencePreview:
@@ -384,10 +406,14 @@ def test_docs_and_params_file_match_the_declared_defaults(ros_context: Any) -> N
 
 
 def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) -> None:
-    """mrls_estimator + mvc_controller (gpc, adaptive) + the ARX plant, all over topics: started
+    """
+    Estimator, controller and ARX plant close the loop over topics.
+
+    mrls_estimator + mvc_controller (gpc, adaptive) + the ARX plant, all over topics: started
     from a model with 20 % too little gain and a slower lag, the loop reaches the set-point,
     after holding 5 V only until the first arx_params. (Dead zone 1e-5 rad: this plant's one-step
-    errors from the start model stay below the default 1.5 encoder quanta.)"""
+    errors from the start model stay below the default 1.5 encoder quanta.)
+    """
     from std_msgs.msg import Float64
 
     from pam_sim.arx_plant import ArxPlant, ArxPlantParams
@@ -421,9 +447,13 @@ def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) 
 
 
 def test_mvc_reports_its_fallback(loop: Any) -> None:
-    """law mvc: on a model whose B has its zero outside the unit circle (b2/b1 = 5, like the
+    """
+    Law mvc does not cancel a non-minimum-phase B and reports the fallback.
+
+    law mvc: on a model whose B has its zero outside the unit circle (b2/b1 = 5, like the
     identified PAM models) it does not cancel B, and controller_diagnostics says fallback = 1;
-    on a minimum-phase B it runs the paper's law (fallback = 0)."""
+    on a minimum-phase B it runs the paper's law (fallback = 0).
+    """
     from pam_control.estimator_node import model_to_message
 
     controller, side = loop({'law': 'mvc', 'model.a': [-0.9], 'model.b': [0.001, 0.005],

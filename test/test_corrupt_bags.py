@@ -1,4 +1,5 @@
-"""``pam_identify`` on 50 corrupted bags: one error line and exit 2, never a traceback or a hang.
+"""
+``pam_identify`` on 50 corrupted bags: one error line and exit 2, never a traceback or a hang.
 
 One good bag per storage (mcap, sqlite3) is written with rosbags from a seeded PRBS run of a
 known ARX system; seeded copies are then truncated at random offsets, have random bytes flipped,
@@ -32,7 +33,7 @@ SUBPROCESS_CASES = (0, 7, 13, 26, 33, 45)  # indices run as a real process, the 
 
 
 def write_good_bag(path: Path, storage: str) -> None:
-    """A short PRBS experiment of a 2nd-order ARX plant, recorded as the loop records it."""
+    """Record a short PRBS experiment of a 2nd-order ARX plant, recorded as the loop records it."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 

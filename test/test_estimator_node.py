@@ -1,4 +1,5 @@
-"""The ``mrls_estimator`` node over real DDS: fed by an ARX plant, it recovers the plant.
+"""
+The ``mrls_estimator`` node over real DDS: fed by an ARX plant, it recovers the plant.
 
 A test-side node steps a known ARX plant in lockstep with the estimator: it publishes
 ``joint_states`` (y(k)), waits for the estimator's ``arx_params`` answer, then publishes
@@ -194,8 +195,12 @@ START = {'model.a': [-1.0, 0.2], 'model.b': [0.1, 0.0], 'model.delay': 1,
                          ids=['a1,a2,b1,b2', 'a1,a2,b1,b2,c'])
 def test_estimator_fed_by_arx_plant_recovers_it(loop: Any, estimate_offset: bool,
                                                 offset: float) -> None:
-    """PRBS ±0.5 V (30 ms bits), 1e-4 rad output noise, 1500 samples over topics: every
-    coefficient within 2 % of the truth, labels in the contract's order."""
+    """
+    The estimator recovers a known ARX plant over topics.
+
+    PRBS ±0.5 V (30 ms bits), 1e-4 rad output noise, 1500 samples over topics: every
+    coefficient within 2 % of the truth, labels in the contract's order.
+    """
     truth = ArxModel(a=TRUTH.a, b=TRUTH.b, delay=TRUTH.delay, offset=offset)
     estimator, plant = loop({**START, 'estimate_offset': estimate_offset})
     stepper = ArxStepper(truth, noise_std=1e-4, seed=3)
@@ -221,8 +226,12 @@ def test_estimator_fed_by_arx_plant_recovers_it(loop: Any, estimate_offset: bool
 
 
 def test_bad_messages_dropped_counted_and_estimate_kept(loop: Any) -> None:
-    """NaN / inf angles, a wrong joint name, an empty JointState, an old stamp and a NaN voltage
-    are dropped and counted; the node answers the next good sample with a finite estimate."""
+    """
+    Garbage samples are dropped and counted, the estimate stays finite.
+
+    NaN / inf angles, a wrong joint name, an empty JointState, an old stamp and a NaN voltage
+    are dropped and counted; the node answers the next good sample with a finite estimate.
+    """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
@@ -324,8 +333,12 @@ def test_unreadable_params_file_exits_2_without_traceback(tmp_path: Any, capfd: 
 
 
 def test_runtime_parameter_change(loop: Any) -> None:
-    """A valid λ takes effect (diagnostics show it); λ outside (0, 1] is refused, with a reason,
-    and leaves the estimator as it was."""
+    """
+    The forgetting factor can be set at run time, within its range only.
+
+    A valid λ takes effect (diagnostics show it); λ outside (0, 1] is refused, with a reason,
+    and leaves the estimator as it was.
+    """
     from rclpy.parameter import Parameter
 
     estimator, plant = loop({**START, 'forgetting': 'fixed', 'forgetting_factor': 0.99})
@@ -349,8 +362,12 @@ def test_runtime_parameter_change(loop: Any) -> None:
 
 
 def test_params_file_loads_and_names_only_declared_parameters(tmp_path: Any) -> None:
-    """``params/mrls_estimator.yaml`` loads with ``--params-file`` (namespaced too) and every
-    value in it is a declared parameter holding that value."""
+    """
+    The shipped parameter file loads.
+
+    ``params/mrls_estimator.yaml`` loads with ``--params-file`` (namespaced too) and every
+    value in it is a declared parameter holding that value.
+    """
     from pathlib import Path
 
     import rclpy
@@ -390,7 +407,7 @@ def documented_defaults(node_name: str) -> dict[str, str]:
 
 
 def same_value(documented: str, value: Any) -> bool:
-    """A documented default (``0.99``, ``true``, ```gpc```, ``[-0.8]``) equals ``value``."""
+    """Tell if a documented value (``0.99``, ``true``, ```gpc```, ``[-0.8]``) equals ``value``."""
     documented = documented.strip('`')
     if isinstance(value, bool):
         return documented == ('true' if value else 'false')
@@ -440,10 +457,14 @@ def test_docs_and_params_file_match_the_declared_defaults(ros_context: Any) -> N
 
 
 def test_lost_voltages_and_samples_never_pair_a_mismatched_regressor(loop: Any) -> None:
-    """Every 37th valve_applied and every 53rd joint_states lost (stamp gap of 2 Ts): the node
+    """
+    Lost messages over DDS leave the estimate on the truth.
+
+    Every 37th valve_applied and every 53rd joint_states lost (stamp gap of 2 Ts): the node
     skips what it cannot pair and rebuilds the history, so the estimate stays on the truth
     (0.1 %) and φ does not collapse. Before, a lost voltage paired every later sample with the
-    voltage after it: b1, b2 = 0.019, 0.065 for 0.05, 0.03, φ down to 0.056."""
+    voltage after it: b1, b2 = 0.019, 0.065 for 0.05, 0.03, φ down to 0.056.
+    """
     from std_msgs.msg import Float64
 
     estimator, plant = loop(dict(START))

@@ -95,8 +95,12 @@ def test_adaptive_gpc_loop_is_deterministic(tmp_path):
 
 
 def test_mvc_literal_cancels_the_zero_mvc_refuses(tmp_path):
-    """The paper's law taken literally (mvc.mvc_strict) beside mvc's refusal, on a fixed model
-    whose B has a zero outside the unit circle (|z| = 1.09, like the demo's fit)."""
+    """
+    The strict paper MVC beside the refusing mvc on a non-minimum-phase model.
+
+    The paper's law taken literally (mvc.mvc_strict) beside mvc's refusal, on a fixed model
+    whose B has a zero outside the unit circle (|z| = 1.09, like the demo's fit).
+    """
     from pam_identify.arx import ArxModel
 
     model = ArxModel(a=(-0.955, -0.464, 0.483), b=(0.00192, 0.0014, 0.00227), delay=1,

@@ -1,4 +1,7 @@
-"""Faults across processes: the loop as four processes, a killed controller or estimator, and a
+"""
+Faults across processes.
+
+Faults across processes: the loop as four processes, a killed controller or estimator, and a
 recorder stopped by a signal. Every node is its console script, started as a subprocess on a
 domain of its own with discovery on localhost (``process_harness``).
 """
@@ -58,7 +61,10 @@ IN_FLIGHT_MARGIN = 0.02  # s: messages the observer got this close to the signal
 @pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')],
                          ids=['SIGINT-mcap', 'SIGTERM-sqlite3'])
 def test_recorder_signal_keeps_every_message(sig: int, storage: str, tmp_path: Path) -> None:
-    """The recorder stopped by ``sig`` mid-run leaves a readable bag with every message the
+    """
+    A recorder stopped by a signal leaves a readable, complete bag.
+
+    The recorder stopped by ``sig`` mid-run leaves a readable bag with every message the
     observer received up to the signal (identified by stamp / sequence number, not only counted).
     """
     from sensor_msgs.msg import JointState
@@ -126,8 +132,12 @@ MISSED_BOUND = 0.02
 
 
 def judge_tracking(missed: float, errors: dict[str, float]) -> None:
-    """Assert every settled error is within SETTLED_BOUND, or skip when more than MISSED_BOUND
-    of the periods were missed (``missed``, a fraction)."""
+    """
+    Check the settled errors against their bound.
+
+    Assert every settled error is within SETTLED_BOUND, or skip when more than MISSED_BOUND
+    of the periods were missed (``missed``, a fraction).
+    """
     text = ', '.join(f'{k} {math.degrees(v):.3f}' for k, v in errors.items())
     print(f'settled |e| [deg]: {text}; missed periods {100 * missed:.1f} %')
     if missed > MISSED_BOUND:
@@ -138,8 +148,12 @@ def judge_tracking(missed: float, errors: dict[str, float]) -> None:
 
 
 def write_plant_model(path: Path) -> None:
-    """Identify the plant as the demo does (20 s PRBS ±0.2 V, 50 ms bits, integrator ARX(3,3),
-    least squares) and save the model file the estimator and the controller load."""
+    """
+    Identify the plant and save its model file.
+
+    Identify the plant as the demo does (20 s PRBS ±0.2 V, 50 ms bits, integrator ARX(3,3),
+    least squares) and save the model file the estimator and the controller load.
+    """
     from pam_identify.identification import identify
     from pam_identify.model_file import save_model
     from pam_sim.plant import PamJointParams, PamJointPlant
@@ -201,7 +215,7 @@ def ladder(t: np.ndarray, step_times: list[float]) -> np.ndarray:
 
 
 def settled_error(loop: Loop, step_times: list[float], step: int, end: float) -> float:
-    """max |y - r| [rad] from SETTLE_TIME after step ``step`` until ``end``."""
+    """Return max |y - r| [rad] from SETTLE_TIME after step ``step`` until ``end``."""
     t, y = loop.samples(step_times[step] + SETTLE_TIME, end)
     assert len(t) > 0.8 * (end - step_times[step] - SETTLE_TIME) / SAMPLE_TIME, \
         f'joint_states missing: {len(t)} samples'
@@ -209,8 +223,12 @@ def settled_error(loop: Loop, step_times: list[float], step: int, end: float) ->
 
 
 def start_loop(tmp_path: Path, harness: ProcessHarness, observer: Observer) -> tuple[Loop, float]:
-    """Start simulator, estimator and controller, wait until the controller commands, and
-    return the loop and the simulated time then."""
+    """
+    Start the closed loop.
+
+    Start simulator, estimator and controller, wait until the controller commands, and
+    return the loop and the simulated time then.
+    """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Float64MultiArray
 
@@ -235,8 +253,12 @@ STEP_LEAD = 1.0  # s of simulated time from setting a step until it happens
 
 
 def start_ladder(loop: Loop) -> ParameterClient:
-    """Start the generator with its steps far ahead (the reference holds 0 rad meanwhile);
-    the steps are then set at run time, so a slow process start cannot eat into them."""
+    """
+    Start the trajectory generator, its steps set at run time.
+
+    Start the generator with its steps far ahead (the reference holds 0 rad meanwhile);
+    the steps are then set at run time, so a slow process start cannot eat into them.
+    """
     loop.start('trajectory_generator', mode='ladder', ladder_step_times=[1e5],
                ladder_step_height=STEP_HEIGHT, preview_decimation=10)
     assert loop.observer.wait_for(lambda: loop.observer.count('reference') > 0,
@@ -255,10 +277,14 @@ def schedule_steps(loop: Loop, client: ParameterClient, steps: list[float],
 
 
 def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> None:
-    """Ladder over four processes (realtime, 100 Hz): settled error bounded after every step.
+    """
+    A killed controller over four processes.
+
+    Ladder over four processes (realtime, 100 Hz): settled error bounded after every step.
     The controller is SIGKILLed: joint_sim applies 5 V within command_timeout; the controller is
     started again (from the model file and the estimator's current parameters) and the loop
-    tracks the next step."""
+    tracks the next step.
+    """
     require_scripts(*LOOP_SCRIPTS)
     with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
         loop, _ = start_loop(tmp_path, harness, observer)
@@ -308,9 +334,13 @@ def arx_vector(received: list) -> np.ndarray:
 
 
 def test_estimator_kill_keeps_last_model_and_reconverges(tmp_path: Path) -> None:
-    """The estimator is SIGKILLed mid-run: the controller keeps its last model and says so, and
+    """
+    A killed estimator over four processes.
+
+    The estimator is SIGKILLed mid-run: the controller keeps its last model and says so, and
     tracks a step meanwhile; the estimator is started again and its estimates (finite) return
-    close to the values before the kill, and the loop tracks the next step."""
+    close to the values before the kill, and the loop tracks the next step.
+    """
     from std_msgs.msg import Float64MultiArray
 
     require_scripts(*LOOP_SCRIPTS)

@@ -1,4 +1,7 @@
-"""Garbage on every input topic of each node process: no node dies, the valve stays in range, and
+"""
+Garbage on every input topic of each node process.
+
+Garbage on every input topic of each node process: no node dies, the valve stays in range, and
 the node's counters and throttled warnings say what was dropped.
 
 Garbage: NaN, ±inf and huge values, a wrong joint name, an empty JointState, a JointState
@@ -33,7 +36,7 @@ def joint_state(position: float, stamp: float, name: str = 'pam_joint') -> Any:
 
 
 def bad_joint_states(stamp: float) -> list[tuple[str, Any]]:
-    """(what, message) pairs: every way a JointState can be unusable, stamped from ``stamp``."""
+    """Make (what, message) pairs, each way a JointState is unusable, stamped from ``stamp``."""
     from sensor_msgs.msg import JointState
 
     cases: list[tuple[str, Any]] = []
@@ -168,8 +171,12 @@ def test_estimator_survives_garbage(tmp_path: Path) -> None:
 
 
 def test_joint_sim_survives_garbage_commands(tmp_path: Path) -> None:
-    """NaN/±inf commands are ignored, huge and out-of-range ones saturated: valve_applied stays
-    finite in [0, 10] V, the simulator keeps publishing, and its warnings name what it did."""
+    """
+    Garbage valve commands to joint_sim are ignored or saturated.
+
+    NaN/±inf commands are ignored, huge and out-of-range ones saturated: valve_applied stays
+    finite in [0, 10] V, the simulator keeps publishing, and its warnings name what it did.
+    """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
@@ -200,9 +207,13 @@ def test_joint_sim_survives_garbage_commands(tmp_path: Path) -> None:
 
 
 def test_controller_survives_garbage(tmp_path: Path) -> None:
-    """Garbage joint_states, reference, reference_preview and arx_params: the controller keeps
+    """
+    Garbage inputs to the controller process never kill it.
+
+    Garbage joint_states, reference, reference_preview and arx_params: the controller keeps
     commanding, every valve_command is finite in [0, 10] V, and the drops are counted
-    (controller_diagnostics) and warned."""
+    (controller_diagnostics) and warned.
+    """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
@@ -255,8 +266,12 @@ def test_controller_survives_garbage(tmp_path: Path) -> None:
 
 
 def test_trajectory_generator_prbs_survives_garbage(tmp_path: Path) -> None:
-    """In prbs mode the generator answers each joint_states with a command: garbage states
-    (empty, wrong joint, NaN, stamps backwards) never kill it or push the valve out of range."""
+    """
+    Garbage states to the trajectory generator never kill it.
+
+    In prbs mode the generator answers each joint_states with a command: garbage states
+    (empty, wrong joint, NaN, stamps backwards) never kill it or push the valve out of range.
+    """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 

@@ -59,7 +59,6 @@ def test_flake8():
 
 
 @pytest.mark.linter
-@pytest.mark.xfail(strict=False, reason='pending clean-up')
 def test_pep257():
     pydocstyle = pytest.importorskip('pydocstyle')
     from pydocstyle.violations import Error, ErrorRegistry
@@ -136,7 +135,7 @@ _PROBE = (
 
 
 def _ros_modules_after_importing(modules: list[str]) -> str:
-    """The ROS top-level modules in ``sys.modules`` of a fresh interpreter after ``modules``."""
+    """List the ROS top modules in ``sys.modules`` of a fresh interpreter after ``modules``."""
     result = subprocess.run([sys.executable, '-c', _PROBE, ','.join(modules),
                              *ROS_MODULE_PREFIXES],
                             cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)

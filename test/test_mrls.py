@@ -167,7 +167,8 @@ def test_outliers_are_skipped_and_the_estimate_kept() -> None:
 
 
 def test_implausible_burst_leaves_theta_and_phi_untouched() -> None:
-    """Finite garbage is rejected before any arithmetic and never enters a regressor.
+    """
+    Finite garbage is rejected before any arithmetic and never enters a regressor.
 
     Before the plausibility guard, 30 rad or 60 V passed (the regressor held the same garbage,
     so the prediction error was small) and φ fell to 0.035 at once.

@@ -1,4 +1,5 @@
-"""Parameters changed at run time over the rclpy parameter services, from a client in the test.
+"""
+Parameters changed at run time over the rclpy parameter services, from a client in the test.
 
 Each node runs as its console script in a process of its own. A valid value takes effect
 (``get_parameters`` reads it back, and the behaviour changes where a topic shows it); an invalid
@@ -139,9 +140,13 @@ def test_controller_gains_at_run_time(tmp_path: Path) -> None:
 
 
 def test_joint_sim_parameters_at_run_time(tmp_path: Path) -> None:
-    """A lower supply pressure set at run time lowers the muscle pressures (plant rebuilt at its
+    """
+    Plant parameters set at run time take effect, bad ones are refused.
+
+    A lower supply pressure set at run time lowers the muscle pressures (plant rebuilt at its
     new centre equilibrium), a permanent load shows on load_torque; Ts <= 0, a non-positive
-    timeout, negative inertia are refused."""
+    timeout, negative inertia are refused.
+    """
     from sensor_msgs.msg import FluidPressure
     from std_msgs.msg import Float64
 

@@ -37,7 +37,7 @@ DESIGN_GAINS = {'kp': math.degrees(0.015), 'ki': math.degrees(0.005), 'kd': math
 
 
 def pam_joint_step(law, seconds: float = 3.0) -> np.ndarray:
-    """The simulated PAM joint (seed 0) from rest to a 10° step at 0.5 s [rad] (0.3 s of CPU)."""
+    """Run the simulated joint (seed 0) from rest to a 10° step at 0.5 s [rad], 0.3 s of CPU."""
     plant = PamJointPlant(PamJointParams(), seed=0)
     measurement = plant.reset()
     n = int(round(seconds / plant.sample_time))
@@ -50,9 +50,13 @@ def pam_joint_step(law, seconds: float = 3.0) -> np.ndarray:
 
 
 def test_default_tuning_settles_a_step_on_the_pam_joint() -> None:
-    """PidConfig's tuned gains: ≤ 2 % overshoot and within 2 % after 1.5 s; DESIGN's gains in
+    """
+    The tuned PID gains beside the DESIGN gains on the simulated joint.
+
+    PidConfig's tuned gains: ≤ 2 % overshoot and within 2 % after 1.5 s; DESIGN's gains in
     rad on the same plant ring past 10 % (the loop gain they give here is about 1.5× the
-    prototype's), which is why the defaults were retuned (bench/tune_pid.py)."""
+    prototype's), which is why the defaults were retuned (bench/tune_pid.py).
+    """
     tuned = pam_joint_step(make_law('pid'))
     assert np.max(tuned) <= 1.02 * STEP
     assert np.all(np.abs(tuned[150:] - STEP) <= 0.02 * STEP)

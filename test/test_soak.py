@@ -1,4 +1,5 @@
-"""Soak: the four-process loop (realtime, 100 Hz, sine) plus the recorder for 10 minutes.
+"""
+Soak: the four-process loop (realtime, 100 Hz, sine) plus the recorder for 10 minutes.
 
 Bounds: no process's resident memory grows by more than ``RSS_GROWTH_BOUND`` between the first
 sample after warm-up and the end; simulated time keeps up with the wall clock (missed periods
