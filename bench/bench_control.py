@@ -95,7 +95,7 @@ def textbook_gpc(model: ArxModel, horizon: int = 20, weight: float = 0.03):
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--samples', type=int, default=4000)
     args = parser.parse_args()
     n = args.samples

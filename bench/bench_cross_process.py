@@ -527,7 +527,7 @@ def ping_publisher(seconds: float) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the sweep and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--seconds', type=float, default=60.0,
                         help='measured window per rate [s] (default 60: the goal\'s definition)')
     parser.add_argument('--quick', action='store_true', help='5 s per rate')

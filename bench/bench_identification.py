@@ -88,7 +88,7 @@ def run_de(objective: Objective, seed: int, space: str) -> tuple[float, int, flo
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--seeds', type=int, default=5, help='data sets / runs per method')
     parser.add_argument('--repeats', type=int, default=3,
                         help='timed repeats per run; the fastest counts (shared machines)')

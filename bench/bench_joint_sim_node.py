@@ -151,7 +151,7 @@ def lockstep_run(seconds: float) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--seconds', type=float, default=5.0, help='realtime run [s]')
     parser.add_argument('--lockstep-seconds', type=float, default=10.0,
                         help='simulated time of each lockstep run [s]')

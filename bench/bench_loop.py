@@ -108,7 +108,7 @@ def ros_loop(scenario, model, executor: str, full: bool,
 
 def main() -> int:
     """Run every case and print its figures."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--duration', type=float, default=10.0, help='simulated seconds')
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--decimation', type=int, default=10,

@@ -106,7 +106,7 @@ def best_time(run, repeats: int) -> float:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--seconds', type=float, default=20.0, help='simulated time [s]')
     parser.add_argument('--repeats', type=int, default=3, help='best of this many runs')
     args = parser.parse_args()

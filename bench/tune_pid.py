@@ -111,7 +111,7 @@ def row(name: str, fig: dict[str, float]) -> str:
 
 def main() -> None:
     """Tune (or, with --no-tune, only measure the current defaults) and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--evaluations', type=int, default=200,
                         help='Nelder-Mead cost evaluations per derivative placement')
     parser.add_argument('--no-tune', action='store_true',
