@@ -78,6 +78,11 @@ def plot_run(series: RunSeries, path: Path | str, title: str,
         axes[4].set_ylabel('B estimate [rad/V]')
         for axis in axes[3:]:
             axis.legend(loc='best', fontsize=7, ncol=4)
+    return _finish(figure, axes, events, title, path)
+
+
+def _finish(figure, axes, events: Sequence[tuple[float, str]], title: str, path: Path) -> Path:
+    """Grid, event markers, time label and title on every panel; save the PNG and close."""
     for axis in axes:
         axis.grid(True, alpha=0.3)
         _events(axis, events)
@@ -110,13 +115,4 @@ def plot_comparison(runs: Mapping[str, RunSeries], path: Path | str, title: str,
     axes[2].set_ylabel('valve [V]')
     axes[2].set_ylim(-0.3, 10.3)
     axes[0].legend(loc='best', fontsize=8)
-    for axis in axes:
-        axis.grid(True, alpha=0.3)
-        _events(axis, events)
-    axes[-1].set_xlabel('time [s]')
-    axes[0].set_title(title, fontsize=10)
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=90)
-    plt.close(figure)
-    return path
+    return _finish(figure, axes, events, title, path)
