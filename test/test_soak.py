@@ -36,10 +36,6 @@ SINE_AMPLITUDE = math.radians(20.0)  # rad
 SINE_FREQUENCY = 0.5  # Hz
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'seen on the shared 2-core machine at load 7-8 (60 s runs): 5-11 % of the periods missed '
-    '(drift bound 1 %), then the adaptive loop diverged on the sine (MRLS forgetting collapsed '
-    'to 0.2, covariance trace 445 -> 3600); memory and recording held'))
 def test_soak_four_processes_and_recorder(tmp_path: Path) -> None:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Float64MultiArray
