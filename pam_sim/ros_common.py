@@ -7,6 +7,7 @@ This is the only ROS-facing helper module; the algorithms never import it.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import os
 import sys
 import tempfile
@@ -186,6 +187,12 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
         0 on a normal end (including a signal), 2 on bad input at start.
 
     """
+    command_line = list(sys.argv[1:] if args is None else args)
+    own_arguments = command_line[:command_line.index('--ros-args')] if (
+        '--ros-args' in command_line) else command_line
+    if {'-h', '--help'} & set(own_arguments):
+        print(_usage(executable, make_node))
+        return 0
     prepare_ros_environment()
     try:
         rclpy.init(args=args)
@@ -213,6 +220,16 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _usage(executable: str, make_node: Callable[[], Node]) -> str:
+    summary = (inspect.getdoc(make_node) or '').split('\n\n')[0]
+    return (f'usage: {executable} [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
+            f'[-r __ns:=/NS]]\n\n'
+            f'{summary}\n\n'
+            f'Parameters, with units and ranges: params/{executable}.yaml (installed under\n'
+            f'share/pam_manipulator/params/), msg_conventions.md, or `ros2 param describe` on\n'
+            f'the running node. Topics are relative: -r __ns:=/pam moves them.')
 
 
 def _one_line(error: BaseException) -> str:

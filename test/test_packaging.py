@@ -126,3 +126,19 @@ def test_setup_cfg_puts_scripts_where_ros2_run_looks():
     # underscore spelling: setuptools refuses the dashed keys of old templates
     assert config.get('develop', 'script_dir') == f'$base/lib/{PACKAGE}'
     assert config.get('install', 'install_scripts') == f'$base/lib/{PACKAGE}'
+
+
+@pytest.mark.parametrize('executable', ['joint_sim', 'mrls_estimator', 'mvc_controller',
+                                        'trajectory_generator', 'bag_recorder'])
+def test_node_help_explains_and_starts_no_node(executable):
+    """``<node> --help`` prints a usage naming its params file and exits 0 at once."""
+    import os
+    import subprocess
+    import sys
+
+    script = Path(sys.executable).parent / executable
+    result = subprocess.run([str(script), '--help'], capture_output=True, text=True, timeout=30,
+                            env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(f'usage: {executable} [--ros-args')
+    assert f'params/{executable}.yaml' in result.stdout
