@@ -56,6 +56,14 @@ class Spinner:
         except ExternalShutdownException:
             pass
 
+    def __enter__(self) -> 'Spinner':
+        """Return the (already spinning) spinner, so it can be used in ``with``."""
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Stop the spinner (see :meth:`stop`)."""
+        self.stop()
+
     def stop(self) -> None:
         """Shut the executor down, join its thread, destroy the nodes (idempotent)."""
         if self.stopped:

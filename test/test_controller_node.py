@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from pam_identify.arx import ArxModel
-from test_estimator_node import Spinner, joint_state, labelled, wait_for
+from conftest import Spinner
+from test_estimator_node import joint_state, labelled, wait_for
 
 pytestmark = pytest.mark.ros
 
@@ -95,7 +96,7 @@ def loop(ros_context: Any) -> Iterator[Callable[..., tuple[Any, ControllerSide]]
     def start(overrides: dict[str, Any]) -> tuple[Any, ControllerSide]:
         controller = make_controller(ros_context, overrides)
         side = ControllerSide(ros_context)
-        spinner = Spinner(ros_context, controller, side.node)
+        spinner = Spinner(ros_context, (controller, side.node))
         started.append(spinner.__enter__())
         assert wait_for(side.matched, 20.0), 'controller and test side did not match'
         return controller, side
@@ -425,7 +426,7 @@ def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) 
     controller = make_controller(ros_context, {'law': 'gpc', **start_model})
     side = ControllerSide(ros_context)
     applied = side.node.create_publisher(Float64, 'valve_applied', 10)
-    with Spinner(ros_context, estimator, controller, side.node):
+    with Spinner(ros_context, (estimator, controller, side.node)):
         assert wait_for(lambda: side.matched() and applied.get_subscription_count() > 0
                         and side.node.count_publishers('arx_params') > 1, 20.0)
         side.set_point(SET_POINT)

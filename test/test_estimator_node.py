@@ -17,6 +17,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 import pytest
 
+from conftest import Spinner
 from pam_identify.arx import ArxModel
 
 pytestmark = pytest.mark.ros
@@ -82,28 +83,6 @@ def joint_state(position: float, time_s: float, name: str = 'pam_joint') -> Any:
 
 def labelled(message: Any) -> dict[str, float]:
     return dict(zip(message.layout.dim[0].label.split(','), message.data))
-
-
-class Spinner:
-    """Nodes on a SingleThreadedExecutor spun in a thread; stopped and joined on exit."""
-
-    def __init__(self, context: Any, *nodes: Any) -> None:
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.executor = SingleThreadedExecutor(context=context)
-        for node in nodes:
-            self.executor.add_node(node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-
-    def __enter__(self) -> Spinner:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.executor.shutdown()
-        self._thread.join(timeout=10.0)
-        for node in list(self.executor.get_nodes()):
-            node.destroy_node()
 
 
 def wait_for(predicate: Callable[[], bool], timeout: float) -> bool:
@@ -177,7 +156,7 @@ def loop(ros_context: Any) -> Iterator[Callable[..., tuple[Any, PlantSide]]]:
     def start(overrides: dict[str, Any]) -> tuple[Any, PlantSide]:
         estimator = make_estimator(ros_context, overrides)
         plant = PlantSide(ros_context)
-        spinner = Spinner(ros_context, estimator, plant.node)
+        spinner = Spinner(ros_context, (estimator, plant.node))
         started.append(spinner.__enter__())
         assert wait_for(plant.matched, 20.0), 'estimator and plant side did not match'
         return estimator, plant
