@@ -12,8 +12,6 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -249,25 +247,6 @@ class BagRecorderNode(Node):
         super().destroy_node()
 
 
-def _spin_until_shutdown(node: Node) -> None:
-    """
-    Spin ``node`` until its context is shut down (SIGINT, SIGTERM, ``rclpy.shutdown``).
-
-    rclpy's signal handler shuts the context down from another thread, so the shutdown can
-    land between ``spin``'s ``ok()`` check and its next wait set, or inside a callback's rcl
-    call: rclpy then raises ``RCLError`` ("the given context is not valid") instead of
-    ``ExternalShutdownException``. Once the context is shut down that is the normal end; an
-    ``RCLError`` while the context is still valid is a fault and propagates.
-    """
-    try:
-        rclpy.spin(node)
-    except ExternalShutdownException:
-        pass
-    except _rclpy.RCLError:
-        if node.context.ok():
-            raise
-
-
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
     # rclpy's SIGINT handler shuts the context down (the bag closes, spin raises
@@ -275,7 +254,7 @@ def main(args: list[str] | None = None) -> int:
     # no KeyboardInterrupt can land in the middle of closing the bag.
     signal.signal(signal.SIGINT, lambda *_: None)
     return run_node('bag_recorder', BagRecorderNode, args,
-                    startup_errors=(RecorderError, OSError), spin=_spin_until_shutdown)
+                    startup_errors=(RecorderError, OSError), spin=rclpy.spin)
 
 
 if __name__ == '__main__':
