@@ -407,11 +407,14 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         if not open_loop:
             from pam_control.controller_node import MvcControllerNode
             from pam_control.estimator_node import MrlsEstimatorNode
+            # Estimator and controller read no clock (their time is the joint_states stamps):
+            # without use_sim_time they need no /clock subscription, a third of the loop's cost.
             add(MrlsEstimatorNode, 'mrls_estimator',
-                model_pairs + list(scenario.estimator.items()))
+                model_pairs + list(scenario.estimator.items()), sim_time=False)
             add(MvcControllerNode, 'mvc_controller',
                 model_pairs + [('law', node_law)] + list(scenario.controller.items())
-                + list(variant.items()) + list((controller_overrides or {}).items()))
+                + list(variant.items()) + list((controller_overrides or {}).items()),
+                sim_time=False)
         from pam_sim.joint_sim_node import JointSimNode
         # joint_states readers: logger, generator (prbs) or estimator + controller, recorder.
         readers = int(log) + (1 if open_loop else 2) + int(record_bag)

@@ -483,13 +483,17 @@ class JointSimNode(Node):
         self._state_pub.publish(state)
         if self.counters['steps'] % self._config.settings.auxiliary_decimation:
             return
+        # Ground truth nobody reads is not published: a publish costs ~15 us even unread, and a
+        # subscriber that appears (a recorder) gets every sample from then on.
         for message, publisher, value in ((self._agonist, self._agonist_pub, m.pressure_agonist),
                                           (self._antagonist, self._antagonist_pub,
                                            m.pressure_antagonist)):
-            message.fluid_pressure = float(value)
-            publisher.publish(message)
-        self._load_message.data = float(m.load_torque)
-        self._load_pub.publish(self._load_message)
+            if publisher.get_subscription_count():
+                message.fluid_pressure = float(value)
+                publisher.publish(message)
+        if self._load_pub.get_subscription_count():
+            self._load_message.data = float(m.load_torque)
+            self._load_pub.publish(self._load_message)
 
     def destroy_node(self) -> None:
         """Log the counters, then destroy the node."""
