@@ -339,7 +339,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     from rclpy.task import Future
 
     from pam_control.trajectory_node import TrajectoryGeneratorNode
-    from pam_sim.ros_common import prepare_ros_environment
+    from pam_sim.ros_common import freeze_startup_objects, prepare_ros_environment
 
     if executor not in EXECUTORS:
         raise ExperimentError(f'executor must be one of {", ".join(EXECUTORS)}, got {executor!r}')
@@ -426,6 +426,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
             + list((simulator_overrides or {}).items()))
         simulator = add(JointSimNode, 'joint_sim', simulator_parameters, sim_time=False)
         spinner = _make_executor(executor, context)
+        freeze_startup_objects()
         for node in nodes:
             spinner.add_node(node)
         simulator.finished_future.add_done_callback(

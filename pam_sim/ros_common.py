@@ -7,6 +7,7 @@ This is the only ROS-facing helper module; the algorithms never import it.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import inspect
 import os
 import sys
@@ -157,6 +158,20 @@ def spin_events(node: Node, until: Future | None = None) -> None:
         executor.shutdown()
 
 
+def freeze_startup_objects() -> None:
+    """
+    Move every object alive now out of the cyclic garbage collector's reach (``gc.freeze``).
+
+    Call once the nodes are built, before the loop runs. rclpy, numpy and the nodes leave about
+    80 000 long-lived objects; a full (generation 2) collection scans them all, 20-125 ms
+    measured here, which stalls a 100 Hz loop for several periods (and a 0.2 s watchdog can
+    trip). Frozen, they are never scanned again: a full collection then costs what the loop
+    itself allocated since.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | None = None,
              startup_errors: tuple[type[BaseException], ...] = (ValueError,),
              spin: Callable[[Node], None] = spin_events) -> int:
@@ -206,6 +221,7 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
         except (ParameterException, *startup_errors) as error:
             print(f'{executable}: error: {_one_line(error)}', file=sys.stderr)
             return 2
+        freeze_startup_objects()
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
