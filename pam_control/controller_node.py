@@ -282,6 +282,14 @@ class MvcControllerNode(Node):
             self._stale = True
             self.get_logger().warning(
                 f'no arx_params for more than {self._model_timeout} s: keeping the last model')
+        if self._estimate is None and self._file_model is not None:
+            # Before the first arx_params (a start, or a restart while the estimator runs on:
+            # discovery may take seconds) the model file is the sane start, not 5 V.
+            if 'file-model' not in self._said:
+                self._said.add('file-model')
+                self.get_logger().info(f'no arx_params yet: {self._law_name} runs on the model '
+                                       'file until they arrive')
+            return self._file_model
         return self._estimate
 
     def _reference_vector(self, time: float) -> np.ndarray | None:
@@ -324,9 +332,9 @@ class MvcControllerNode(Node):
                 self.get_logger().warning(f'{self._law_name} failed ({err}): 5 V',
                                           throttle_duration_sec=5.0)
             if computed and holding:
-                self._say_once('holding-model', f'no usable model yet for {self._law_name}: '
-                               'holding the valve at 5 V until arx_params (or, with adaptive: '
-                               'false, a model file) arrive')
+                self._say_once('holding-model', f'no usable model yet for {self._law_name} '
+                               '(no model file loaded): holding the valve at 5 V'
+                               + (' until arx_params arrive' if self._adaptive else ''))
         if not math.isfinite(voltage):
             self.counters['law_errors'] += 1
             voltage = VALVE_CENTRE

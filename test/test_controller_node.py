@@ -150,6 +150,35 @@ def test_holds_5v_without_model_says_so_once_then_controls(loop: Any, capfd: Any
     assert err.count('keeping the last model') == 1, err
 
 
+def test_adaptive_starts_on_the_model_file_until_arx_params(loop: Any, capfd: Any) -> None:
+    """
+    Adaptive gpc with a model file controls from the first sample, before any arx_params.
+
+    A controller (re)started while the estimator runs on may wait seconds for discovery to
+    deliver arx_params: it runs on the model file meanwhile (holding = 0, said once) instead of
+    holding 5 V while the joint drifts, and takes the estimate once it arrives.
+    """
+    from pam_control.estimator_node import model_to_message
+
+    controller, side = loop({'law': 'gpc', **MODEL_FILE})
+    side.set_point(SET_POINT)
+    assert wait_for(lambda: controller._reference is not None, 5.0)
+    voltages = [side.exchange(0.0, 1.0 + k * TS) for k in range(5)]
+    assert all(v > 5.0 for v in voltages), \
+        f'positive error and positive gain: the valve must open upwards, got {voltages}'
+    assert [d['holding'] for d in side.diagnostics] == [0.0] * 5
+    assert side.diagnostics[-1]['model_age'] == -1.0
+    slower = ArxModel(a=(-0.95,), b=(0.001,), integrator=True)
+    side.arx_params.publish(model_to_message(slower, with_offset=False))
+    assert wait_for(lambda: controller._estimate is not None, 5.0)
+    side.exchange(0.0, 1.05)
+    assert controller._model(1.06).b == slower.b, 'the estimate replaces the model file'
+    assert side.diagnostics[-1]['model_age'] == pytest.approx(TS)
+    err = capfd.readouterr().err
+    assert err.count('gpc runs on the model file until they arrive') == 1, err
+    assert 'no usable model' not in err, err
+
+
 def test_no_reference_holds_5v(loop: Any, capfd: Any) -> None:
     controller, side = loop({'law': 'pid'})
     assert [side.exchange(0.1, 2.0 + k * TS) for k in range(5)] == [5.0] * 5
@@ -412,8 +441,8 @@ def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) 
 
     mrls_estimator + mvc_controller (gpc, adaptive) + the ARX plant, all over topics: started
     from a model with 20 % too little gain and a slower lag, the loop reaches the set-point,
-    after holding 5 V only until the first arx_params. (Dead zone 1e-5 rad: this plant's one-step
-    errors from the start model stay below the default 1.5 encoder quanta.)
+    on the model file until the first arx_params (never holding 5 V). (Dead zone 1e-5 rad: this
+    plant's one-step errors from the start model stay below the default 1.5 encoder quanta.)
     """
     from std_msgs.msg import Float64
 
@@ -430,6 +459,7 @@ def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) 
         assert wait_for(lambda: side.matched() and applied.get_subscription_count() > 0
                         and side.node.count_publishers('arx_params') > 1, 20.0)
         side.set_point(SET_POINT)
+        assert wait_for(lambda: controller._reference is not None, 5.0)
         plant = ArxPlant(ArxPlantParams.from_model(PLANT, noise_std=1e-5), seed=2)
         measurement = plant.reset()
         angles = []
@@ -440,8 +470,7 @@ def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) 
             measurement = plant.step(voltage)
         updates = estimator.estimator.diagnostics.updates
     holding = [d['holding'] for d in side.diagnostics]
-    assert holding[0] == 1.0 and holding.index(0.0) <= 3, holding[:10]
-    assert not any(holding[holding.index(0.0):])
+    assert not any(holding), holding[:10]      # the model file until the first arx_params
     assert updates > 10
     assert all(0.0 <= u <= 10.0 for u in side.commands)
     assert np.all(np.abs(np.array(angles[-100:]) - SET_POINT) <= 0.02 * SET_POINT), angles[-100:]

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from process_harness import (ManagedProcess, Observer, ParameterClient, ProcessHarness,
-                             read_bag, require_scripts, stamp_seconds)
+                             Received, read_bag, require_scripts, stamp_seconds)
 
 pytestmark = pytest.mark.ros
 
@@ -236,16 +236,44 @@ def start_loop(tmp_path: Path, harness: ProcessHarness, observer: Observer) -> t
     write_plant_model(model_file)
     for topic, kind in (('joint_states', JointState), ('reference', JointState),
                         ('valve_applied', Float64), ('valve_command', Float64),
-                        ('arx_params', Float64MultiArray)):
+                        ('arx_params', Float64MultiArray),
+                        ('controller_diagnostics', Float64MultiArray)):
         observer.subscribe(topic, kind)
     loop = Loop(harness, observer, model_file, {})
     loop.start('joint_sim', mode='realtime', command_timeout=COMMAND_TIMEOUT)
     loop.start('mrls_estimator')
     loop.start('mvc_controller')
+    # joint_states too: the steps are scheduled from the observer's simulated time.
     assert observer.wait_for(lambda: observer.count('valve_command') > 20
-                             and observer.count('arx_params') > 20, timeout=START_TIMEOUT), \
+                             and observer.count('arx_params') > 20
+                             and observer.count('joint_states') > 0, timeout=START_TIMEOUT), \
         f'observer got {observer.counts()}\n' + harness.outputs()
     return loop, loop.sim_time()
+
+
+def controller_values(received: Received) -> dict[str, float]:
+    """The labelled values of one ``controller_diagnostics`` message."""
+    message = received.message
+    return dict(zip(message.layout.dim[0].label.split(','), message.data))
+
+
+def wait_controlling(loop: Loop, since: float) -> dict[str, float]:
+    """
+    Wait until the controller acts on a reference and a model.
+
+    Return the first ``controller_diagnostics`` values received since ``since`` (monotonic)
+    with ``holding`` 0, plus ``delay``: the seconds from ``since`` until it arrived. Discovery
+    of a (re)started process's peers takes 0.2 s or seconds, so a step scheduled before the
+    controller has its reference would be judged while it still holds 5 V.
+    """
+    def first() -> Received | None:
+        return next((r for r in loop.observer.received('controller_diagnostics', since)
+                     if controller_values(r)['holding'] == 0.0), None)
+
+    assert loop.observer.wait_for(lambda: first() is not None, START_TIMEOUT), \
+        'the controller never left holding\n' + loop.harness.outputs()
+    received = first()
+    return {**controller_values(received), 'delay': received.time - since}
 
 
 START_TIMEOUT = 90.0  # s: a process start takes 1 s alone, up to 10 s on a loaded machine
@@ -259,10 +287,12 @@ def start_ladder(loop: Loop) -> ParameterClient:
     Start the generator with its steps far ahead (the reference holds 0 rad meanwhile);
     the steps are then set at run time, so a slow process start cannot eat into them.
     """
+    started = time.monotonic()
     loop.start('trajectory_generator', mode='ladder', ladder_step_times=[1e5],
                ladder_step_height=STEP_HEIGHT, preview_decimation=10)
     assert loop.observer.wait_for(lambda: loop.observer.count('reference') > 0,
                                   START_TIMEOUT), loop.harness.outputs()
+    wait_controlling(loop, started)
     return ParameterClient(loop.observer, 'trajectory_generator')
 
 
@@ -276,18 +306,15 @@ def schedule_steps(loop: Loop, client: ParameterClient, steps: list[float],
     return steps
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'known intermittent bug, not understood yet: in 1 of 5 clean-clone CI runs the loop did not '
-    'track after the controller restart (settled error 32 deg, no missed periods; steps before '
-    'the kill 0.08-0.14 deg, 5 V 0.21 s after SIGKILL as required); passes alone'))
 def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> None:
     """
     A killed controller over four processes.
 
     Ladder over four processes (realtime, 100 Hz): settled error bounded after every step.
     The controller is SIGKILLed: joint_sim applies 5 V within command_timeout; the controller is
-    started again (from the model file and the estimator's current parameters) and the loop
-    tracks the next step.
+    started again and controls from the model file until the estimator's current parameters
+    reach it (discovery of its peers took up to seconds: holding 5 V meanwhile let the joint
+    drift off, once 32 deg), and the loop tracks the next step.
     """
     require_scripts(*LOOP_SCRIPTS)
     with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
@@ -320,6 +347,7 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
         assert observer.wait_for(
             lambda: observer.count('valve_command', since=restarted_at) > 20, START_TIMEOUT), \
             harness.outputs()
+        control = wait_controlling(loop, restarted_at)
         steps = schedule_steps(loop, generator, steps, 0.0)           # 30 -> 40 deg
         loop.wait_sim_time(steps[3] + 2.0)
         after_restart = settled_error(loop, steps, 3, steps[3] + 2.0)
@@ -327,7 +355,9 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
             assert process.alive(), f'{name} died\n' + harness.outputs()
         missed = loop.missed_fraction()
     print(f'5 V applied {centred_sim - killed_sim:.3f} s simulated ({centred - killed_at:.3f} s '
-          f'wall) after SIGKILL')
+          f'wall) after SIGKILL; the restarted controller controlled {control["delay"]:.2f} s '
+          f'after its start, on ' + ('the model file' if control['model_age'] < 0.0
+                                     else 'arx_params'))
     assert centred_sim - killed_sim <= COMMAND_TIMEOUT + DELIVERY_MARGIN
     judge_tracking(missed, {'step 1': errors[0], 'step 2': errors[1], 'step 3': errors[2],
                             'after restart': after_restart})
