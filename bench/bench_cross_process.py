@@ -2,9 +2,12 @@
 Cross-process loop latency and the highest loop rate of the four node processes, beside a ping.
 
 Run: ``.venv/bin/python bench/bench_cross_process.py [--quick] [--seconds 60]
-[--rates 100,250,500,750,1000] [--law gpc] [--transport udp|default] [--profile 500]``
-(``--quick``: 5 s per rate; ``--profile RATES``: py-spy samples the nodes at those rates and the
-busiest functions of each are printed; ``pip install py-spy``).
+[--rates 100,250,500,750,1000] [--law gpc] [--transport udp|default] [--profile 500]
+[--realtime-priority 40]`` (``--quick``: 5 s per rate; ``--profile RATES``: py-spy samples the
+nodes at those rates and the busiest functions of each are printed; ``pip install py-spy``;
+``--realtime-priority N``: the observer, mvc_controller and joint_sim run under SCHED_FIFO at
+N, N + 1 and N + 2, their ``realtime_priority`` parameter, as a lab runs the loop on a shared
+computer).
 
 Each rate is one run of the four console scripts from ``.venv/bin`` as separate processes:
 ``joint_sim`` (``mode: realtime``, PAM plant, ``pam.sample_time`` = Ts, RK4 sub-steps of about
@@ -64,6 +67,9 @@ PING_TOPIC = 'bench_ping'
 WARM_UP = 2.0          # s after the first valve_command before the window opens
 DISCOVERY_TIMEOUT = 120.0   # s; discovery on this shared machine took from 0.2 s to over 20 s
 PING_RATE = 100.0      # Hz
+#: The generator's preview every 10th sample, as pam_experiment runs it (msg_conventions.md:
+#: 41 samples ahead still cover GPC's N2 = 20); each preview is 51 points to deserialise.
+PREVIEW_DECIMATION = 10
 #: Fast DDS profile for every process of the bench: an infinite participant lease. With the
 #: default 20 s lease, all streams of a run stopped 15-25 s after the start in several runs on
 #: this shared machine; with this profile a 40 s run kept every stream, but later runs still
@@ -178,9 +184,12 @@ def load_records(path: Path) -> Records:
             pings=list(zip(f['ping_arrivals'].tolist(), f['ping_sent'].tolist())))
 
 
-def observer_process(path: Path) -> int:
+def observer_process(path: Path, priority: int) -> int:
     """
     Subprocess mode: record until SIGINT, then save to ``path``.
+
+    Spins on the ``EventsExecutor`` as the nodes do (arrival is taken in the callbacks, so a
+    slower executor would add to every latency), at SCHED_FIFO ``priority`` when > 0.
 
     Prints ``bench observer up`` once its node exists and ``bench ready <ns>`` (the arrival of
     the first valve_command) once commands, samples and pings all arrive.
@@ -188,11 +197,15 @@ def observer_process(path: Path) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from pam_sim.ros_common import prepare_ros_environment
+    from rclpy.parameter import Parameter
+
+    from pam_sim.ros_common import apply_realtime_priority, prepare_ros_environment, spin_events
 
     prepare_ros_environment()
     rclpy.init()
-    node = rclpy.create_node('bench_observer')
+    node = rclpy.create_node('bench_observer', parameter_overrides=[
+        Parameter('realtime_priority', value=priority)])
+    apply_realtime_priority(node)
     observer = BenchObserver(node)
     said = []
 
@@ -205,7 +218,7 @@ def observer_process(path: Path) -> int:
     node.create_timer(0.05, check)
     print('bench observer up', flush=True)
     try:
-        rclpy.spin(node)
+        spin_events(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -323,7 +336,8 @@ def write_params(folder: Path, rate: float, law: str) -> dict[str, list[Path] | 
         'controller': ([params / 'mvc_controller.yaml', model_path],
                        {'law': law, 'pid.sample_time': ts}),
         'trajectory': ([params / 'trajectory_generator.yaml'],
-                       {'sample_time': ts, 'mode': 'step', 'offset': 0.0, 'step_height': 0.0}),
+                       {'sample_time': ts, 'mode': 'step', 'offset': 0.0, 'step_height': 0.0,
+                        'preview_decimation': PREVIEW_DECIMATION}),
     }
 
 
@@ -340,8 +354,16 @@ def wait_until(predicate, timeout: float, processes: list[ManagedProcess]) -> bo
 
 
 def run_rate(rate: float, seconds: float, law: str, folder: Path,
-             transport_env: dict[str, str], profile: bool = False) -> RunResult:
-    """One run of the four processes at ``rate`` Hz, measured over ``seconds``."""
+             transport_env: dict[str, str], profile: bool = False,
+             priority: int = 0) -> RunResult:
+    """
+    One run of the four processes at ``rate`` Hz, measured over ``seconds``.
+
+    ``priority`` > 0: ``realtime_priority`` of the observer (the instrument), of mvc_controller
+    one above and of joint_sim (whose timer is the loop's clock) two above: the critical path
+    preempts everything else, and a controller and an observer busy on both cores cannot delay
+    a tick.
+    """
     result = RunResult(rate)
     folder.mkdir(parents=True, exist_ok=True)
     setup = write_params(folder, rate, law)
@@ -358,6 +380,7 @@ def run_rate(rate: float, seconds: float, law: str, folder: Path,
         # The observer is a process like the nodes, started first: an observer on a thread of
         # this process saw late joiners only after 20-120 s (or never) on this shared machine.
         observer = harness.start('python', bench, '--observer', str(records_path),
+                                 '--realtime-priority', str(priority),
                                  extra_env=transport_env)
         if not observer.wait_for_output('bench observer up', 60.0):
             result.error = 'observer did not start:\n' + harness.outputs()
@@ -365,12 +388,15 @@ def run_rate(rate: float, seconds: float, law: str, folder: Path,
         for name, script in (('estimator', 'mrls_estimator'), ('controller', 'mvc_controller'),
                              ('trajectory', 'trajectory_generator')):
             files, overrides = setup[name]
+            if name == 'controller':
+                overrides = {**overrides, 'realtime_priority': priority + 1 if priority else 0}
             started[name] = harness.start(script, params_files=files, params=overrides,
                                           extra_env=transport_env)
         # Both run until SIGINT: discovery time is not known in advance.
         started['joint_sim'] = harness.start('joint_sim', params={
             'mode': 'realtime', 'plant': 'pam', 'pam.sample_time': ts,
-            'pam.integration_steps': integration_steps(ts)}, extra_env=transport_env)
+            'pam.integration_steps': integration_steps(ts), 'realtime_priority': priority + 2 if priority else 0},
+            extra_env=transport_env)
         started['ping'] = harness.start('python', bench, '--ping-publisher', str(3600.0),
                                         extra_env=transport_env)
         ready = observer.wait_for_output(r'bench ready (\d+)', DISCOVERY_TIMEOUT)
@@ -540,6 +566,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--profile', default='', metavar='RATES',
                         help='comma-separated rates at which py-spy samples every node process '
                              'over the window and the busiest functions are printed')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
+                        help='SCHED_FIFO priority N of the observer, N + 1 of mvc_controller, '
+                             'N + 2 of joint_sim (their realtime_priority parameter; 0: default '
+                             'scheduling)')
     parser.add_argument('--observer', metavar='NPZ', help=argparse.SUPPRESS)
     parser.add_argument('--ping-publisher', type=float, metavar='SECONDS',
                         help=argparse.SUPPRESS)
@@ -547,7 +577,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.ping_publisher is not None:
         return ping_publisher(args.ping_publisher)
     if args.observer is not None:
-        return observer_process(Path(args.observer))
+        return observer_process(Path(args.observer), args.realtime_priority)
     seconds = 5.0 if args.quick else args.seconds
     rates = [float(r) for r in args.rates.split(',')]
     profile_rates = {float(r) for r in args.profile.split(',') if r}
@@ -561,7 +591,7 @@ def main(argv: list[str] | None = None) -> int:
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(folder / 'fastdds_profile.xml')
     os.environ.pop('ROS_LOCALHOST_ONLY', None)
     print(f'bench_cross_process: rates {rates} Hz, {seconds:g} s each, law {args.law}, '
-          f'transport {transport}, Fast DDS profile '
+          f'transport {transport}, realtime priority {args.realtime_priority}, Fast DDS profile '
           f'{os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]}, logs in {folder}, '
           f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
     results: list[RunResult] = []
@@ -569,7 +599,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'-- {rate:g} Hz ...', flush=True)
         result = run_rate(rate, seconds, args.law, folder / f'rate_{rate:g}',
                           {'FASTDDS_BUILTIN_TRANSPORTS': transport},
-                          profile=rate in profile_rates)
+                          profile=rate in profile_rates, priority=args.realtime_priority)
         results.append(result)
         if result.error:
             print(result.error)

@@ -158,6 +158,49 @@ def spin_events(node: Node, until: Future | None = None) -> None:
         executor.shutdown()
 
 
+#: Highest SCHED_FIFO priority a node may ask for: leaves 99 to the kernel's own threads.
+MAX_REALTIME_PRIORITY = 98
+
+
+def apply_realtime_priority(node: Node) -> int:
+    """
+    Put every thread of this process under ``SCHED_FIFO`` at the node's ``realtime_priority``.
+
+    Declares the read-only parameter ``realtime_priority`` (0, the default: leave the
+    scheduling alone). As ros2_control's controller manager does for its loop, a priority
+    > 0 lets the joint's critical path (``joint_sim`` and ``mvc_controller``) preempt ordinary
+    processes, so a busy machine adds no scheduling delay to the loop. Every thread is set,
+    the executor's and the DDS threads (created by ``rclpy.init``) alike; threads they start
+    later inherit the policy. Without the right (``CAP_SYS_NICE`` or an ``rtprio`` limit in
+    ``/etc/security/limits.conf``) the node logs one warning and runs as before.
+
+    Returns
+    -------
+    int
+        The priority in force (0 when off or refused).
+    """
+    descriptor = ParameterDescriptor(
+        description='SCHED_FIFO priority of every thread of the process (0: not changed; '
+                    'needs CAP_SYS_NICE or an rtprio limit)',
+        read_only=True,
+        integer_range=[IntegerRange(from_value=0, to_value=MAX_REALTIME_PRIORITY, step=1)])
+    priority = node.declare_parameter('realtime_priority', 0, descriptor).value
+    if priority == 0:
+        return 0
+    threads = [int(tid) for tid in os.listdir('/proc/self/task')] if os.path.isdir(
+        '/proc/self/task') else [0]
+    try:
+        for thread in threads:
+            os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, AttributeError, OSError) as error:
+        node.get_logger().warning(
+            f'realtime_priority {priority} not applied ({error}): running under the default '
+            'scheduler (needs CAP_SYS_NICE or an rtprio limit)')
+        return 0
+    node.get_logger().info(f'SCHED_FIFO priority {priority} on {len(threads)} thread(s)')
+    return priority
+
+
 def freeze_startup_objects() -> None:
     """
     Move every object alive now out of the cyclic garbage collector's reach (``gc.freeze``).
@@ -218,6 +261,7 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
     try:
         try:
             node = make_node()
+            apply_realtime_priority(node)
         except (ParameterException, *startup_errors) as error:
             print(f'{executable}: error: {_one_line(error)}', file=sys.stderr)
             return 2

@@ -1,0 +1,84 @@
+"""What every node process gets from ``run_node``: realtime priority and frozen start-up objects."""
+
+from __future__ import annotations
+
+import gc
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from process_harness import ProcessHarness, require_scripts
+
+PRIORITY = 1   # the lowest SCHED_FIFO priority: preempts ordinary processes, nothing else
+
+
+def fifo_permitted() -> bool:
+    """Whether this machine lets a process take SCHED_FIFO (CAP_SYS_NICE or an rtprio limit)."""
+    probe = ('import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))')
+    return subprocess.run([sys.executable, '-c', probe], capture_output=True).returncode == 0
+
+
+def thread_policies(pid: int) -> dict[int, tuple[int, int]]:
+    """(policy, priority) of every thread of process ``pid``."""
+    policies = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        policies[int(tid)] = (os.sched_getscheduler(int(tid)),
+                              os.sched_getparam(int(tid)).sched_priority)
+    return policies
+
+
+@pytest.mark.parametrize('script', ['joint_sim', 'mvc_controller'])
+def test_realtime_priority_out_of_range_is_one_line_and_exit_2(script: str,
+                                                               tmp_path: Path) -> None:
+    require_scripts(script)
+    with ProcessHarness(tmp_path) as harness:
+        process = harness.start(script, params={'realtime_priority': 99})
+        assert process.popen.wait(timeout=60) == 2, harness.outputs()
+        errors = [line for line in process.stderr_path.read_text().splitlines()
+                  if not line.startswith('[')]           # ROS log lines start with [LEVEL]
+        assert len(errors) == 1, errors
+        assert errors[0].startswith(f'{script}: error:') and 'realtime_priority' in errors[0]
+
+
+def test_realtime_priority_puts_every_thread_under_fifo(tmp_path: Path) -> None:
+    """All threads of the process (executor and DDS) run SCHED_FIFO, or one warning says why."""
+    require_scripts('joint_sim')
+    permitted = fifo_permitted()
+    with ProcessHarness(tmp_path) as harness:
+        process = harness.start('joint_sim', params={'realtime_priority': PRIORITY})
+        expected = 'SCHED_FIFO priority' if permitted else 'not applied'
+        assert process.wait_for_output(expected, 60.0), harness.outputs()
+        if permitted:
+            policies = thread_policies(process.pid)
+            assert len(policies) > 1
+            assert set(policies.values()) == {(os.SCHED_FIFO, PRIORITY)}, policies
+        assert process.alive(), harness.outputs()
+
+
+def test_default_priority_leaves_scheduling_alone(tmp_path: Path) -> None:
+    require_scripts('joint_sim')
+    with ProcessHarness(tmp_path) as harness:
+        process = harness.start('joint_sim')
+        assert process.wait_for_output('realtime, plant', 60.0), harness.outputs()
+        assert {policy for policy, _ in thread_policies(process.pid).values()} == \
+            {os.SCHED_OTHER}
+        assert 'SCHED_FIFO' not in process.output()
+
+
+def test_freeze_startup_objects_takes_them_out_of_collections() -> None:
+    """After the freeze a full collection scans only what was made since (issue 4, latency)."""
+    from pam_sim.ros_common import freeze_startup_objects
+
+    assert gc.get_freeze_count() == 0
+    try:
+        freeze_startup_objects()
+        frozen = gc.get_freeze_count()
+        assert frozen > 1000
+        fresh = [[i] for i in range(100)]
+        assert len(gc.get_objects(generation=2)) + len(gc.get_objects(generation=0)) \
+            < frozen / 10, len(fresh)
+    finally:
+        gc.unfreeze()
