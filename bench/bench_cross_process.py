@@ -395,7 +395,8 @@ def run_rate(rate: float, seconds: float, law: str, folder: Path,
         # Both run until SIGINT: discovery time is not known in advance.
         started['joint_sim'] = harness.start('joint_sim', params={
             'mode': 'realtime', 'plant': 'pam', 'pam.sample_time': ts,
-            'pam.integration_steps': integration_steps(ts), 'realtime_priority': priority + 2 if priority else 0},
+            'pam.integration_steps': integration_steps(ts),
+            'realtime_priority': priority + 2 if priority else 0},
             extra_env=transport_env)
         started['ping'] = harness.start('python', bench, '--ping-publisher', str(3600.0),
                                         extra_env=transport_env)

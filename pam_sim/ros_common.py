@@ -178,6 +178,7 @@ def apply_realtime_priority(node: Node) -> int:
     -------
     int
         The priority in force (0 when off or refused).
+
     """
     descriptor = ParameterDescriptor(
         description='SCHED_FIFO priority of every thread of the process (0: not changed; '

@@ -1,4 +1,4 @@
-"""What every node process gets from ``run_node``: realtime priority and frozen start-up objects."""
+"""What every node process gets from ``run_node``: realtime priority, frozen start-up objects."""
 
 from __future__ import annotations
 
