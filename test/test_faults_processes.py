@@ -252,7 +252,7 @@ def start_loop(tmp_path: Path, harness: ProcessHarness, observer: Observer) -> t
 
 
 def controller_values(received: Received) -> dict[str, float]:
-    """The labelled values of one ``controller_diagnostics`` message."""
+    """Return the labelled values of one ``controller_diagnostics`` message."""
     message = received.message
     return dict(zip(message.layout.dim[0].label.split(','), message.data))
 
