@@ -137,6 +137,14 @@ def max_after(run: CoreRun, start: float) -> float:
     return math.degrees(float(np.max(np.abs(run.angle - sine(t))[t >= start])))
 
 
+def oscillation_frequency(run: CoreRun, window: float = 4.0) -> float:
+    """Frequency [Hz] of the largest spectral line of the error over the last ``window`` s."""
+    t = np.arange(len(run.angle)) * NOMINAL.sample_time
+    error = (run.angle - sine(t))[t >= t[-1] - window]
+    spectrum = np.abs(np.fft.rfft((error - error.mean()) * np.hanning(len(error))))
+    return float(np.fft.rfftfreq(len(error), NOMINAL.sample_time)[np.argmax(spectrum)])
+
+
 def payload(model: ArxModel, seed: int) -> tuple[CoreRun, CoreRun]:
     """Sine with the inertia doubling at 10 s: adaptive GPC and GPC on the fixed model."""
     change = (ParameterChange(CHANGE_TIME, 'inertia', 2.0 * NOMINAL.inertia),)
@@ -289,12 +297,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             f'resets: {sum(f.resets for f in gpc)}.', '',
             f'## Inertia doubles at {CHANGE_TIME:g} s (sine 20° at 0.5 Hz), {n} seeds', '',
             '| GPC | RMS after the change [°] median / worst | max error after it [°] worst | '
-            'diverged |', '|---|---|---|---|']
+            'RMS over the last 2 s [°] median / worst | sustained oscillation | its frequency '
+            '[Hz] | diverged |', '|---|---|---|---|---|---|---|']
     for label, group in (('adaptive', adaptive), ('fixed identified model', fixed)):
         after = [rms_after(r, CHANGE_TIME) for r in group]
         worst = max(max_after(r, CHANGE_TIME) for r in group)
+        events = [r.metrics.disturbances[0] for r in group]
+        final = [math.degrees(e.final_rms_error) for e in events]
+        frequencies = [oscillation_frequency(r) for r, e in zip(group, events)
+                       if e.sustained_oscillation]
+        band = (f'{min(frequencies):.2f} … {max(frequencies):.2f}' if frequencies else '—')
         out.append(f'| {label} | {statistics.median(after):.2f} / {max(after):.2f} | '
-                   f'{worst:.2f} | {sum(r.metrics.diverged for r in group)}/{n} |')
+                   f'{worst:.2f} | {statistics.median(final):.2f} / {max(final):.2f} | '
+                   f'{len(frequencies)}/{n} | {band} | '
+                   f'{sum(r.metrics.diverged for r in group)}/{n} |')
     ratios = [rms_after(f, CHANGE_TIME) / max(rms_after(a, CHANGE_TIME), 1e-9)
               for a, f in zip(adaptive, fixed)]
     out += ['', f'Fixed / adaptive RMS after the change: {min(ratios):.1f}× … {max(ratios):.1f}×.',

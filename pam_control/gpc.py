@@ -25,19 +25,26 @@ class GpcConfig:
 
     prediction_start: int = field(default=1, metadata=spec(
         'samples', 'N1, first predicted sample in the cost', 1, 100))
-    horizon: int = field(default=20, metadata=spec(
+    horizon: int = field(default=25, metadata=spec(
         'samples', 'N2, last predicted sample in the cost', 1, 500))
     control_horizon: int = field(default=2, metadata=spec(
         'samples', 'Nu, number of future moves Δu optimised', 1, 50))
-    move_weight: float = field(default=200.0, metadata=spec(
+    move_weight: float = field(default=300.0, metadata=spec(
         'deg^2/V^2', 'λ, weight of Δu² against the squared tracking error in degrees',
         0.0, 1e9))
     observer: tuple[float, ...] = field(default=(-0.8,), metadata=spec(
         '', 't1.. of the observer polynomial T = 1 + t1 q^-1 + ... (roots inside the unit '
         'circle)', -10.0, 10.0))
-    reference_alpha: float = field(default=0.93, metadata=spec(
-        '', 'α, pole of the first-order reference model from the measured output to the '
-        'reference (0: none)', 0.0, 0.999))
+    reference_alpha: float = field(default=0.955, metadata=spec(
+        '', 'α, pole of Clarke et al.\'s first-order reference model, restarted at the measured '
+        'output every sample, for the error left from the shaped reference (0: none)',
+        0.0, 0.999))
+    step_shaping: float = field(default=0.85, metadata=spec(
+        '', 'β, pole of the prefilter (1 - β)^n / (1 - β q^-1)^n through which a reference step '
+        'enters the shaped reference, known over the horizon (0: the step enters at once)',
+        0.0, 0.999))
+    step_shaping_order: int = field(default=2, metadata=spec(
+        '', 'n, order of that prefilter (2: a shaped step starts with zero velocity)', 1, 4))
     step_threshold: float = field(default=0.02, metadata=spec(
         'rad', 'a reference increment per sample larger than this is a step: not anticipated '
         'from the preview; smaller ones are followed ahead of time', 0.0, 10.0))
@@ -77,13 +84,30 @@ class GpcLaw:
     :class:`~pam_control.carima.CarimaPredictor`, ``G`` the Toeplitz matrix of the step
     response) and applies the first move, ``Δu(t) = k (w - f)`` with ``k`` the first row of
     ``(GᵀG + λI)^{-1} Gᵀ``. ``k`` and ``k·free_map`` are computed only when the model changes.
-    The reference trajectory is ``w(t + j) = r_eff(t + j) + α^j (y(t) - r(t))``: a first-order
-    reference model (Clarke et al.'s ``w(j) = α w(j-1) + (1 - α) r``) started at the measured
-    output. ``r_eff`` is the previewed reference with its future *steps* (increments larger than
+    The reference trajectory over the horizon is
+
+    .. math::
+
+        w(t + j) = r_{eff}(t + j) + s(t + j) + α^j (y(t) - r(t) - s(t))
+
+    ``r_eff`` is the previewed reference with its future *steps* (increments larger than
     ``step_threshold`` per sample) left out, so a smooth trajectory is followed ahead of time
-    (preview) while a step is not anticipated and, once it has come, is approached at the rate
-    ``α``. The output is clipped to ``[u_min, u_max]`` and the *applied* ``Δu`` enters the
-    prediction, which is the
+    (preview) while a step is not anticipated. A step that has come enters through the
+    prefilter ``(1 - β)^n / (1 - β q^-1)^n`` (``step_shaping``, ``step_shaping_order``):
+    ``s = shaped - r`` starts at minus the step and decays with the prefilter's free motion,
+    which is known over the whole horizon, so GPC follows a smooth, overshoot-free path to the
+    new level instead of a jump (the set-point prefilter of two-degree-of-freedom predictive
+    control: Soeterboek, *Predictive Control: A Unified Approach*, Prentice Hall 1992;
+    Camacho & Bordons, *Model Predictive Control*, Springer 2004). What is left, the error of
+    the output from the shaped reference, is approached at the rate ``α`` of Clarke et al.'s
+    first-order reference model ``w(j) = α w(j-1) + (1 - α) r`` restarted at the measured
+    output every sample. With ``β = 0`` (no shaping) this is Clarke et al.'s law: ``α`` then
+    sets both how fast a step is taken and how hard the loop acts on the measured error;
+    shaping the step lets ``α`` be chosen for the feedback alone (on the simulated PAM joint a
+    slower ``α`` keeps the encoder's quantisation and noise from driving the valve, and the
+    shaped step does not excite the joint's lightly damped mode, which GPC on a 3rd-order model
+    cannot see on the heavy, high-friction plants). The output is clipped to ``[u_min, u_max]``
+    and the *applied* ``Δu`` enters the prediction, which is the
     anti-windup. ``λ`` is given in deg²/V² and used as ``λ (π/180)²`` on the model in rad.
 
     """
@@ -96,8 +120,11 @@ class GpcLaw:
         self._t = [float(v) for v in self.config.observer]
         self._lambda = self.config.move_weight * _RAD_PER_DEG ** 2
         n2 = self.config.horizon
-        #: w(j) = r_eff(j) + α^j (y(t) - r(t)): the reference model as one dot product.
+        #: w(j) = r_eff(j) + s(j) + α^j (y(t) - r(t) - s(t)), s = shaped - r: one dot product.
         self._alpha_powers = self.config.reference_alpha ** np.arange(1, n2 + 1)
+        #: s(t + j) = shape[j - 1] @ [s(t), s(t-1), ..]: the free motion of the step prefilter.
+        self._shape = self._shape_matrix(self.config.step_shaping,
+                                         self.config.step_shaping_order, n2)
         #: G[i, k] = g(N1 + i - k) (0 where the index is < 1), as indices into [0, g1, g2, ..].
         rows = np.arange(self.config.prediction_start, n2 + 1)[:, None]
         self._toeplitz_index = (rows - np.arange(self.config.control_horizon)[None, :]).clip(0)
@@ -106,9 +133,25 @@ class GpcLaw:
         self._n_u = 1
         self.reset()
 
+    @staticmethod
+    def _shape_matrix(beta: float, order: int, horizon: int) -> np.ndarray:
+        """Rows j = 1..N2: ``s(t + j)`` of ``(1 - β q^-1)^n s = 0`` from ``s(t) .. s(t-n+1)``."""
+        poly = np.poly(np.full(order, beta))
+        phi = np.zeros((order, order))
+        phi[0] = -poly[1:]
+        phi[1:, :-1] = np.eye(order - 1)
+        rows = np.empty((horizon, order))
+        power = np.eye(order)
+        for j in range(horizon):
+            power = phi @ power
+            rows[j] = power[0]
+        return rows
+
     def reset(self) -> None:
         """Forget the filtered history and the last move (the next call starts at rest)."""
         self._y_f: list[float] | None = None
+        self._deviation: np.ndarray | None = None     # s(t-1) .. s(t-n): shaped - r
+        self._r_last = math.nan
         self._du_f: list[float] = []
         self._u_last = self.config.hold_voltage
         self._u_before = self.config.hold_voltage
@@ -153,6 +196,7 @@ class GpcLaw:
         full_gain[n1 - 1:] = gain
         self._gain_free = full_gain @ predictor.free_map
         self._gain_alpha = float(full_gain @ self._alpha_powers)
+        self._gain_shape = full_gain @ self._shape
         self._gain_sum = float(full_gain.sum())
         self._gain_tail = np.cumsum(full_gain[::-1])[::-1]
         self._n_y = predictor.n_y
@@ -177,6 +221,19 @@ class GpcLaw:
         y_f = y - sum(ti * v for ti, v in zip(t, self._y_f))
         self._y_f.insert(0, y_f)
         self._y_f.pop()
+
+    def _shaped_deviation(self, r0: float) -> np.ndarray:
+        """``[s(t), .., s(t-n+1)]``: shaped reference minus ``r`` at this sample and before."""
+        c = self.config
+        step = r0 - self._r_last
+        self._r_last = r0
+        if self._deviation is None:
+            self._deviation = np.zeros(c.step_shaping_order)
+        elif abs(step) > c.step_threshold:
+            self._deviation = self._deviation - step
+        self._deviation = np.concatenate(([float(self._shape[0] @ self._deviation)],
+                                          self._deviation[:-1]))
+        return self._deviation
 
     def compute(self, y: float, reference: np.ndarray, model: ArxModel | None) -> float:
         """Valve voltage [V] for the angle ``y`` [rad] and ``reference[i] = r(t_k + i·Ts)``."""
@@ -205,8 +262,10 @@ class GpcLaw:
         ref = ref[:n2 + 1]
         increments = np.diff(ref)
         smooth = np.where(np.abs(increments) <= c.step_threshold, increments, 0.0)
-        target = (self._gain_sum * float(ref[0]) + float(self._gain_tail @ smooth)
-                  + self._gain_alpha * (y - float(ref[0])))
+        shaped = self._shaped_deviation(r0)
+        target = (self._gain_sum * r0 + float(self._gain_tail @ smooth)
+                  + float(self._gain_shape @ shaped)
+                  + self._gain_alpha * (y - r0 - float(shaped[0])))
         du = target - float(self._gain_free @ state)
         raw = self._u_last + du
         u = saturate(raw, c.u_min, c.u_max)

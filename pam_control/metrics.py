@@ -46,6 +46,10 @@ class MetricsConfig:
     recovery_reference_window: float = field(default=1.0, metadata=spec(
         's', 'the recovery band widens to the peak |error| over this time before the event',
         0.0, 100.0))
+    oscillation_window: float = field(default=2.0, metadata=spec(
+        's', 'sustained oscillation after a disturbance: judged on the RMS error over the '
+        'first and the last this long of its window (not judged on a window under twice it)',
+        0.0, 100.0, exclusive_minimum=True))
     divergence_threshold: float = field(default=0.5, metadata=spec(
         'rad', 'diverged when |error| exceeds this (or a sample is not finite)', 0.0, 10.0,
         exclusive_minimum=True))
@@ -78,6 +82,8 @@ class DisturbanceMetrics:
     peak_error: float                # rad, max |error| after the event
     band: float                      # rad, the recovery band used
     recovery_time: float | None      # s after the event; None: not back within the band
+    final_rms_error: float = math.nan    # rad, RMS error over the last oscillation_window
+    sustained_oscillation: bool = False  # the error oscillates on and does not decay
 
 
 @dataclass(frozen=True)
@@ -122,7 +128,9 @@ class TrackingMetrics:
                       for s in self.steps],
             'disturbances': [{'time_s': d.time, 'event': d.label,
                               'peak_error_deg': deg(d.peak_error), 'band_deg': deg(d.band),
-                              'recovery_time_s': d.recovery_time}
+                              'recovery_time_s': d.recovery_time,
+                              'final_rms_error_deg': deg(d.final_rms_error),
+                              'sustained_oscillation': d.sustained_oscillation}
                              for d in self.disturbances],
         }
 
@@ -188,9 +196,24 @@ def _disturbance_metrics(t: np.ndarray, e: np.ndarray, event_time: float, label:
         recovery = None
     else:
         recovery = float(ts[last + 1] - event_time)
+    final_rms, sustained = _oscillation(ts, es, band, config.oscillation_window)
     return DisturbanceMetrics(time=event_time, label=label,
                               peak_error=float(np.nanmax(np.abs(es))), band=band,
-                              recovery_time=recovery)
+                              recovery_time=recovery, final_rms_error=final_rms,
+                              sustained_oscillation=sustained)
+
+
+def _oscillation(ts: np.ndarray, es: np.ndarray, band: float,
+                 window: float) -> tuple[float, bool]:
+    """RMS error over the last ``window`` [s] and whether it is a sustained oscillation."""
+    last = ts >= ts[-1] - window
+    final_rms = float(np.sqrt(np.nanmean(es[last] ** 2)))
+    if ts[-1] - ts[0] < 2.0 * window:
+        return final_rms, False
+    first_rms = float(np.sqrt(np.nanmean(es[ts < ts[0] + window] ** 2)))
+    offset = abs(float(np.nanmean(es[last])))
+    return final_rms, bool(final_rms > band and final_rms >= 0.5 * first_rms
+                           and offset <= 0.5 * final_rms)
 
 
 def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[float],
@@ -220,7 +243,12 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     settling time is the time after the step of the first sample after the last one with
     ``|y - r1| > 0.02 |Δr|``; recovery is the same with the band
     ``max(recovery_band, max |e| over recovery_reference_window before the event)``, so a run
-    that tracks a sine with some error is judged against its own error before the event. Control
+    that tracks a sine with some error is judged against its own error before the event. A
+    disturbance leaves a *sustained oscillation* (the loop has lost its stability margin and
+    limit-cycles; bounded, so not a divergence) when over the last ``oscillation_window`` of its
+    window the RMS error is above that band, at least half the RMS error over the first
+    ``oscillation_window`` after the event (it does not decay) and at least twice the mean error
+    there (an oscillation, not an offset). Control
     effort is ``rms(u - valve_centre)`` and ``mean |Δu|``.
 
     """

@@ -21,11 +21,13 @@
       u_max: 10.0             # highest output [V]
     gpc:                      # also the tuning of mvc's fallback
       prediction_start: 1     # N1, first predicted sample in the cost [samples], 1..100
-      horizon: 20             # N2, last predicted sample [samples], 1..500, >= N1
+      horizon: 25             # N2, last predicted sample [samples], 1..500, >= N1
       control_horizon: 2      # Nu, future moves optimised [samples], 1..50, <= N2 - N1 + 1
-      move_weight: 200.0      # lambda, weight of du^2 against the error in degrees [deg^2/V^2]
+      move_weight: 300.0      # lambda, weight of du^2 against the error in degrees [deg^2/V^2]
       observer: [-0.8]        # t1.. of T = 1 + t1 q^-1 + ... (roots inside the unit circle)
-      reference_alpha: 0.93   # pole of the first-order reference model, 0..0.999 (0: none)
+      reference_alpha: 0.955  # pole of the reference model restarted at the output, 0..0.999
+      step_shaping: 0.85      # pole of the step prefilter (1-b)^n/(1-b q^-1)^n, 0..0.999 (0: off)
+      step_shaping_order: 2   # n, order of the step prefilter, 1..4 (2: starts at zero velocity)
       step_threshold: 0.02    # reference increments above this per sample are steps [rad]
       u_min: 0.0              # lowest output [V]
       u_max: 10.0             # highest output [V]

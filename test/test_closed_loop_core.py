@@ -18,7 +18,8 @@ import pytest
 from pam_control.core_loop import (CoreRun, hold, identify_integrator_model, ladder,
                                    run_core_loop, sine, worst_step)
 from pam_identify.arx import ArxModel
-from pam_sim.disturbances import LoadEvent
+from pam_sim.disturbances import LoadEvent, ParameterChange
+from pam_sim.plant import PamJointParams
 
 run = run_core_loop
 
@@ -53,17 +54,18 @@ def test_ladder_targets(ladder_runs: tuple[CoreRun, CoreRun]) -> None:
     assert np.all(np.isfinite(gpc.estimator.theta))
 
 
-TUNED_PID_WINS = ('the PID tuned by bench/tune_pid.py (derivative on the measurement) matches '
-                  'or beats adaptive GPC here: seed 0 gave overshoot 1.494 % (pid) vs 1.498 % '
-                  '(gpc), both at the encoder-quantisation level, and steady-state error '
-                  '0.020 deg (pid) vs 0.034 deg (gpc); GPC still settles 2x faster')
+PID_HOLDS_BETTER = ('the PID tuned by bench/tune_pid.py sits still in one encoder cell during a '
+                    'hold (its valve moves 0.002 V rms); GPC, 20x more gain on the measured '
+                    'angle, dithers across the 0.1 deg quantum: seed 0 gave a steady-state '
+                    'error of 0.045 deg (gpc) vs 0.020 deg (pid), both within the 0.05 deg '
+                    'target')
 
 
 @pytest.mark.parametrize('figure', [
-    pytest.param(0, id='overshoot', marks=pytest.mark.xfail(reason=TUNED_PID_WINS, strict=True)),
+    pytest.param(0, id='overshoot'),
     pytest.param(1, id='settling'),
     pytest.param(2, id='steady_state_error',
-                 marks=pytest.mark.xfail(reason=TUNED_PID_WINS, strict=True)),
+                 marks=pytest.mark.xfail(reason=PID_HOLDS_BETTER, strict=True)),
 ])
 def test_ladder_better_than_pid(ladder_runs: tuple[CoreRun, CoreRun], figure: int) -> None:
     gpc, pid = ladder_runs
@@ -89,3 +91,15 @@ def test_load_step_recovery_and_better_than_pid(identified: ArxModel) -> None:
     pid_event = pid.metrics.disturbances[0]
     assert event.peak_error < pid_event.peak_error
     assert pid_event.recovery_time is None or event.recovery_time < pid_event.recovery_time
+
+
+def test_inertia_doubling_fixed_model_limit_cycles_adaptive_does_not(identified: ArxModel) -> None:
+    """Sine, inertia ×2 at 10 s: on the fixed model GPC oscillates on; adapted, it recovers."""
+    change = (ParameterChange(10.0, 'inertia', 2.0 * PamJointParams().inertia),)
+    adaptive = run('gpc', identified, sine, 20.0, adaptive=True, changes=change)
+    fixed = run('gpc', identified, sine, 20.0, adaptive=False, changes=change)
+    adapted, frozen = adaptive.metrics.disturbances[0], fixed.metrics.disturbances[0]
+    assert frozen.sustained_oscillation and not adapted.sustained_oscillation
+    assert math.degrees(adapted.final_rms_error) < 1.5
+    assert frozen.final_rms_error > 5.0 * adapted.final_rms_error
+    assert not adaptive.metrics.diverged

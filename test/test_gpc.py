@@ -93,6 +93,26 @@ def test_step_without_overshoot_and_settling() -> None:
     assert np.all(np.abs(y[:50]) < 1e-12)      # a step is not anticipated from the preview
 
 
+def settling_time(y: np.ndarray, target: float) -> float:
+    """2 % settling time [s] of ``y`` sampled at 10 ms from the step on."""
+    outside = np.flatnonzero(np.abs(y - target) > 0.02 * abs(target))
+    return (outside[-1] + 1) * 0.01 if outside.size else 0.0
+
+
+def test_step_shaping_keeps_the_step_fast_with_a_slow_feedback_alpha() -> None:
+    """The shaped step (prefilter β) is taken in < 0.8 s; the same slow α alone takes > 0.8 s."""
+    target = math.radians(10.0)
+    reference = np.concatenate((np.zeros(50), np.full(400, target)))
+    y_shaped, _ = close_loop(make_law('gpc'), PAM_LIKE, reference)
+    y_alpha, _ = close_loop(make_law('gpc', step_shaping=0.0), PAM_LIKE, reference)
+    assert GpcConfig().step_shaping > 0.0
+    assert settling_time(y_shaped[50:], target) < 0.8 < settling_time(y_alpha[50:], target)
+    assert np.max(y_shaped) - target < 1e-3 * target
+    assert np.all(np.abs(y_shaped[:50]) < 1e-12)      # the shaped step is not anticipated either
+    with pytest.raises(ConfigError, match='step_shaping'):
+        GpcConfig(step_shaping=1.0)
+
+
 def test_preview_tracks_a_sine_ahead_of_time() -> None:
     t = np.arange(1200) * 0.01
     reference = math.radians(20.0) * np.sin(2 * math.pi * 0.5 * t)

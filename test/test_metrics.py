@@ -150,3 +150,27 @@ def test_a_disturbance_ends_the_step_window():
                       disturbances=[(5.0, 'load on')])
     assert result.steps[0].settling_time == pytest.approx(0.1 * math.log(50), abs=2 * TS)
     assert result.disturbances[0].peak_error == pytest.approx(0.05, rel=1e-3)
+
+
+@pytest.mark.parametrize('decay, offset, sustained', [
+    (0.0, 0.0, True),          # a limit cycle that keeps its amplitude
+    (-0.1, 0.0, True),         # a growing envelope
+    (1.0, 0.0, False),         # a transient that dies out (time constant 1 s)
+    (0.0, 0.2, False),         # an offset the loop does not remove, not an oscillation
+])
+def test_sustained_oscillation_after_a_plant_change(decay: float, offset: float,
+                                                    sustained: bool) -> None:
+    """After the event, a 2.8 Hz error of 5 deg: sustained unless it decays or is an offset."""
+    t = np.arange(0.0, 20.0, 0.01)
+    r = np.radians(20.0) * np.sin(2 * math.pi * 0.5 * t)
+    after = t >= 10.0
+    envelope = np.exp(-decay * (t - 10.0)) if decay else np.ones_like(t)
+    error = np.where(after, np.radians(5.0) * envelope * np.sin(2 * math.pi * 2.8 * t)
+                     + offset, np.radians(0.3) * np.sin(2 * math.pi * 0.5 * t))
+    m = evaluate(t, r, r + error, np.full_like(t, 5.0), disturbances=[(10.0, 'inertia')])
+    event = m.disturbances[0]
+    assert event.sustained_oscillation is sustained
+    assert event.final_rms_error == pytest.approx(
+        float(np.sqrt(np.mean(error[t >= t[-1] - 2.0] ** 2))))
+    assert not m.diverged
+    assert m.to_dict()['disturbances'][0]['sustained_oscillation'] is sustained
