@@ -50,6 +50,9 @@ class MetricsConfig:
         's', 'sustained oscillation after a disturbance: judged on the RMS error over the '
         'first and the last this long of its window (not judged on a window under twice it)',
         0.0, 100.0, exclusive_minimum=True))
+    oscillation_ratio: float = field(default=3.0, metadata=spec(
+        '', 'sustained oscillation: RMS error over the last oscillation_window above this many '
+        'recovery bands', 1.0, 100.0))
     divergence_threshold: float = field(default=0.5, metadata=spec(
         'rad', 'diverged when |error| exceeds this (or a sample is not finite)', 0.0, 10.0,
         exclusive_minimum=True))
@@ -196,14 +199,15 @@ def _disturbance_metrics(t: np.ndarray, e: np.ndarray, event_time: float, label:
         recovery = None
     else:
         recovery = float(ts[last + 1] - event_time)
-    final_rms, sustained = _oscillation(ts, es, band, config.oscillation_window)
+    final_rms, sustained = _oscillation(ts, es, config.oscillation_ratio * band,
+                                        config.oscillation_window)
     return DisturbanceMetrics(time=event_time, label=label,
                               peak_error=float(np.nanmax(np.abs(es))), band=band,
                               recovery_time=recovery, final_rms_error=final_rms,
                               sustained_oscillation=sustained)
 
 
-def _oscillation(ts: np.ndarray, es: np.ndarray, band: float,
+def _oscillation(ts: np.ndarray, es: np.ndarray, limit: float,
                  window: float) -> tuple[float, bool]:
     """RMS error over the last ``window`` [s] and whether it is a sustained oscillation."""
     last = ts >= ts[-1] - window
@@ -212,7 +216,7 @@ def _oscillation(ts: np.ndarray, es: np.ndarray, band: float,
         return final_rms, False
     first_rms = float(np.sqrt(np.nanmean(es[ts < ts[0] + window] ** 2)))
     offset = abs(float(np.nanmean(es[last])))
-    return final_rms, bool(final_rms > band and final_rms >= 0.5 * first_rms
+    return final_rms, bool(final_rms > limit and final_rms >= 0.5 * first_rms
                            and offset <= 0.5 * final_rms)
 
 
@@ -246,10 +250,10 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     that tracks a sine with some error is judged against its own error before the event. A
     disturbance leaves a *sustained oscillation* (the loop has lost its stability margin and
     limit-cycles; bounded, so not a divergence) when over the last ``oscillation_window`` of its
-    window the RMS error is above that band, at least half the RMS error over the first
-    ``oscillation_window`` after the event (it does not decay) and at least twice the mean error
-    there (an oscillation, not an offset). Control
-    effort is ``rms(u - valve_centre)`` and ``mean |Δu|``.
+    window the RMS error is above ``oscillation_ratio`` times that band, at least half the RMS
+    error over the first ``oscillation_window`` after the event (it does not decay) and at least
+    twice the mean error there (an oscillation, not an offset). Control effort is
+    ``rms(u - valve_centre)`` and ``mean |Δu|``.
 
     """
     config = config or MetricsConfig()
