@@ -11,8 +11,11 @@ plant (5 ± 0.2 V, 50 ms bits) and least squares of the integrator-constrained 3
 (DESIGN.md), which seeds the estimator; then, with both laws at their defaults, the ladder
 0→10→20→30° (20 s), the sine 20° at 0.5 Hz (20 s), a 1.2 N·m load step at 5 s while holding 10°
 (10 s) and, on the nominal plant, the sine with the inertia doubling at 10 s, adaptive beside the
-same GPC on the fixed identified model. ``--nominal-model`` seeds every varied plant with the
-model identified on the nominal plant instead (model mismatch). The paper's MVC (with its
+same GPC on the fixed identified model, with metrics.py's sustained-oscillation figure (the RMS
+error over the last 2 s above 3 recovery bands, not decaying, not an offset: the loop has lost
+its stability and limit-cycles, bounded) and the frequency of that oscillation.
+``--nominal-model`` seeds every varied plant with the model identified on the nominal plant
+instead (model mismatch). The paper's MVC (with its
 refusal to cancel a bad zero, and taken literally) runs on seed 0 of the nominal plant.
 
 Targets (issue 4): ladder overshoot ≤ 2 %, 2 % settling ≤ 0.8 s, steady-state error ≤ 0.05°;
