@@ -125,6 +125,7 @@ class GpcLaw:
         #: s(t + j) = shape[j - 1] @ [s(t), s(t-1), ..]: the free motion of the step prefilter.
         self._shape = self._shape_matrix(self.config.step_shaping,
                                          self.config.step_shaping_order, n2)
+        self._shape_step = [float(v) for v in self._shape[0]]
         #: G[i, k] = g(N1 + i - k) (0 where the index is < 1), as indices into [0, g1, g2, ..].
         rows = np.arange(self.config.prediction_start, n2 + 1)[:, None]
         self._toeplitz_index = (rows - np.arange(self.config.control_horizon)[None, :]).clip(0)
@@ -150,7 +151,7 @@ class GpcLaw:
     def reset(self) -> None:
         """Forget the filtered history and the last move (the next call starts at rest)."""
         self._y_f: list[float] | None = None
-        self._deviation: np.ndarray | None = None     # s(t-1) .. s(t-n): shaped - r
+        self._deviation: list[float] | None = None    # s(t-1) .. s(t-n): shaped - r
         self._r_last = math.nan
         self._du_f: list[float] = []
         self._u_last = self.config.hold_voltage
@@ -196,7 +197,7 @@ class GpcLaw:
         full_gain[n1 - 1:] = gain
         self._gain_free = full_gain @ predictor.free_map
         self._gain_alpha = float(full_gain @ self._alpha_powers)
-        self._gain_shape = full_gain @ self._shape
+        self._gain_shape = [float(v) for v in full_gain @ self._shape]
         self._gain_sum = float(full_gain.sum())
         self._gain_tail = np.cumsum(full_gain[::-1])[::-1]
         self._n_y = predictor.n_y
@@ -222,17 +223,18 @@ class GpcLaw:
         self._y_f.insert(0, y_f)
         self._y_f.pop()
 
-    def _shaped_deviation(self, r0: float) -> np.ndarray:
+    def _shaped_deviation(self, r0: float) -> list[float]:
         """``[s(t), .., s(t-n+1)]``: shaped reference minus ``r`` at this sample and before."""
         c = self.config
         step = r0 - self._r_last
         self._r_last = r0
-        if self._deviation is None:
-            self._deviation = np.zeros(c.step_shaping_order)
+        deviation = self._deviation
+        if deviation is None:
+            deviation = [0.0] * c.step_shaping_order
         elif abs(step) > c.step_threshold:
-            self._deviation = self._deviation - step
-        self._deviation = np.concatenate(([float(self._shape[0] @ self._deviation)],
-                                          self._deviation[:-1]))
+            deviation = [d - step for d in deviation]
+        now = sum(p * d for p, d in zip(self._shape_step, deviation))
+        self._deviation = [now] + deviation[:-1]
         return self._deviation
 
     def compute(self, y: float, reference: np.ndarray, model: ArxModel | None) -> float:
@@ -264,8 +266,8 @@ class GpcLaw:
         smooth = np.where(np.abs(increments) <= c.step_threshold, increments, 0.0)
         shaped = self._shaped_deviation(r0)
         target = (self._gain_sum * r0 + float(self._gain_tail @ smooth)
-                  + float(self._gain_shape @ shaped)
-                  + self._gain_alpha * (y - r0 - float(shaped[0])))
+                  + sum(g * v for g, v in zip(self._gain_shape, shaped))
+                  + self._gain_alpha * (y - r0 - shaped[0]))
         du = target - float(self._gain_free @ state)
         raw = self._u_last + du
         u = saturate(raw, c.u_min, c.u_max)
