@@ -176,7 +176,9 @@ def _plant_parameters(plant: Mapping[str, Any]) -> list[tuple[str, Any]]:
 class _Logger:
     """Collects the loop's signals from a node of its own; completes ``done`` at the end."""
 
-    def __init__(self, node: Any, samples: int, done: Any) -> None:
+    def __init__(self, node: Any, samples: int, done: Any,
+                 progress: Callable[[float], None] | None = None,
+                 progress_every: int = 100) -> None:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, Float64MultiArray
 
@@ -185,6 +187,8 @@ class _Logger:
         self.node = node
         self.samples = samples
         self.done = done
+        self.progress = progress
+        self.progress_every = progress_every
         self.times: list[float] = []
         self.angles: list[float] = []
         self.voltages: list[float] = []
@@ -234,6 +238,9 @@ class _Logger:
         stamp = message.header.stamp
         self.times.append((stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e9)
         self.angles.append(message.position[0] if message.position else math.nan)
+        if self.progress is not None and len(self.times) % self.progress_every == 1 and \
+                len(self.times) > 1:
+            self.progress(self.times[-1])
         if len(self.times) >= self.samples and not self.done.done():
             self.done.set_result(True)
 
@@ -287,7 +294,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
                  wall_timeout: float | None = None,
                  controller_overrides: Mapping[str, Any] | None = None,
                  simulator_overrides: Mapping[str, Any] | None = None,
-                 preview_decimation: int = 10, log: bool = True) -> RunResult | LoopTiming:
+                 preview_decimation: int = 10, log: bool = True,
+                 progress: Callable[[float], None] | None = None) -> RunResult | LoopTiming:
     """
     Run ``scenario`` with control law ``law`` through the whole loop in this process.
 
@@ -324,6 +332,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     log : bool
         Collect the signals and return a :class:`RunResult`; without (benchmarks), only the
         loop runs and its :class:`LoopTiming` is returned.
+    progress : callable, optional
+        Called with the simulated time [s] of every simulated second's sample (with ``log``).
 
     Raises
     ------
@@ -394,7 +404,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         if log:
             logger_node = add(lambda **kw: rclpy.create_node('experiment_logger', **kw),
                               'experiment_logger', [])
-            logger = _Logger(logger_node, samples, done)
+            logger = _Logger(logger_node, samples, done, progress,
+                             max(1, int(round(1.0 / sample_time))))
         if record_bag:
             from pam_identify.bag_recorder_node import BagRecorderNode
             add(BagRecorderNode, 'bag_recorder',
@@ -600,6 +611,20 @@ def _laws(args: argparse.Namespace) -> list[str | None]:
     return [args.law]
 
 
+def _progress_printer(scenario: Scenario, law: str | None) -> Callable[[float], None]:
+    """Print ``<scenario> [<law>]: t = 7 s of 20 s`` on stderr, at most once a wall second."""
+    label = f'{scenario.name} [{law or scenario.law or "gpc"}]'
+    last = [time.monotonic()]
+
+    def report(t: float) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 1.0:
+            last[0] = now
+            print(f'{label}: t = {t:.0f} s of {scenario.duration:g} s', file=sys.stderr,
+                  flush=True)
+    return report
+
+
 def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
     """Run the CLI with arguments ``argv``; return the exit code."""
     out = out or sys.stdout
@@ -621,7 +646,8 @@ def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
                     output_dir=args.output / scenario.name / (law or scenario.law or 'gpc')
                     if not scenario.open_loop else args.output / scenario.name / OPEN_LOOP,
                     storage=args.storage, record_bag=not args.no_bag, executor=args.executor,
-                    wall_timeout=args.timeout, controller_overrides=overrides)
+                    wall_timeout=args.timeout, controller_overrides=overrides,
+                    progress=_progress_printer(scenario, law))
                 m = result.metrics
                 print(f'{scenario.name} [{result.law}]: RMS {math.degrees(m.rms_error):.2f} deg, '
                       f'max {math.degrees(m.max_error):.2f} deg'

@@ -34,7 +34,9 @@ def _scenario(tmp_path, name='short_step', duration=3.0, **extra):
 def test_full_loop_tracks_and_same_seed_same_trajectory(tmp_path):
     scenario = load_scenario(_scenario(tmp_path))
     first = run_scenario(scenario, 'pid', output_dir=tmp_path / 'first')
-    second = run_scenario(scenario, 'pid', record_bag=False)
+    progress: list[float] = []
+    second = run_scenario(scenario, 'pid', record_bag=False, progress=progress.append)
+    assert progress == [1.0, 2.0, 3.0]                    # every simulated second
     other_seed = run_scenario(scenario, 'pid', seed=4, record_bag=False)
     assert first.metrics.samples == second.metrics.samples == 300
     np.testing.assert_allclose(first.series.time, np.arange(300) * 0.01, atol=1e-12)
@@ -180,22 +182,25 @@ class _nothing:
 def test_signal_stops_cleanly_with_a_complete_bag(tmp_path, ros_subprocess_env, sig):
     script = Path(sys.executable).parent / 'pam_experiment'
     output = tmp_path / 'out'
-    process = subprocess.Popen([str(script), 'ladder', '--output', str(output)],
-                               env=ros_subprocess_env, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+    stderr = tmp_path / 'stderr'
+    with open(stderr, 'w') as err_file:
+        process = subprocess.Popen([str(script), 'ladder', '--output', str(output)],
+                                   env=ros_subprocess_env, stdout=subprocess.DEVNULL,
+                                   stderr=err_file, text=True)
     try:
         bag = output / 'ladder' / 'gpc' / 'bag'
+        # The first progress line: the loop runs (and the bag records) for a simulated second.
         deadline = time.monotonic() + 60
-        while not list(bag.glob('*.mcap')) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(1.0)
+        while 'ladder [gpc]: t = ' not in stderr.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
         process.send_signal(sig)
-        _, err = process.communicate(timeout=60)
+        process.wait(timeout=60)
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
-    assert process.returncode == 130
+    err = stderr.read_text()
+    assert process.returncode == 130, err
     assert 'pam_experiment: interrupted' in err
     assert 'Traceback' not in err and 'Exception in' not in err
     from rosbags.highlevel import AnyReader
