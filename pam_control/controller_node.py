@@ -342,7 +342,7 @@ class MvcControllerNode(Node):
         self._command.data = voltage
         self._command_pub.publish(self._command)
         commands, self._commands = self._commands, self._commands + 1
-        if commands % self._diagnostics_decimation == 0:
+        if commands % self._diagnostics_decimation == 0 and self._diagnostics_pub.subscribed:
             self._publish_diagnostics(sample.position, reference, voltage, holding, computed,
                                       now)
 

@@ -115,6 +115,11 @@ class LabelledPublisher:
         self._message.data = array.array('d', values)
         self._publisher.publish(self._message)
 
+    @property
+    def subscribed(self) -> bool:
+        """Whether any subscriber is matched (diagnostics nobody reads are not built)."""
+        return self._publisher.get_subscription_count() > 0
+
 
 def read_labelled_array(message: Float64MultiArray) -> dict[str, float]:
     """Return the name → value mapping of a labelled array(:class:`ModelError` if bad)."""
@@ -440,7 +445,7 @@ class MrlsEstimatorNode(Node):
         # theta is [a.., b.., (c)] in the model's order: the names of model_to_message.
         self._params_pub.publish(self._parameter_names, self._estimator.theta)
         published, self._published = self._published, self._published + 1
-        if published % self._diagnostics_decimation:
+        if published % self._diagnostics_decimation or not self._diagnostics_pub.subscribed:
             return
         diagnostics = self._estimator.diagnostics
         fields = _diagnostic_fields(type(diagnostics))
