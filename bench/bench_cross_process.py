@@ -260,6 +260,8 @@ class RunResult:
     ping: np.ndarray = field(default_factory=lambda: np.zeros(0))      # ns one-way
     sim_counters: str = ''
     cpu: dict[str, float] = field(default_factory=dict)   # % of one core
+    timer_late: int = -1                # bare timer loop: periods > 1.5 Ts (-1: not run)
+    timer_max_ms: float = math.nan      # bare timer loop: longest period
     error: str = ''
     profile: str = ''
 
@@ -503,9 +505,9 @@ def ms(value: float) -> str:
 
 def print_table(results: list[RunResult]) -> None:
     print('\nrate   window samples achieved | loop latency ms        | ping ms         | '
-          'missed: none/late/tick max period | model age  CPU % of a core')
+          'missed: none/late/tick max period | model age  CPU % of a core        | bare timer')
     print('Hz     s      in win  Hz       | p50     p99     max    | p50     p99     | '
-          '                      ms         | p99 [Ts]   sim est ctl traj obs')
+          '                      ms         | p99 [Ts]   sim est ctl traj obs | late max ms')
     for r in results:
         if r.error:
             print(f'{r.rate:<6.0f} FAILED: {r.error.splitlines()[0]}')
@@ -518,7 +520,41 @@ def print_table(results: list[RunResult]) -> None:
               f'{ms(r.latency.max() * 1e-6 if r.latency.size else math.nan)} | '
               f'{ms(percentile_ms(r.ping, 50))} {ms(percentile_ms(r.ping, 99))} | '
               f'{r.unanswered:6d}/{r.late_answers:4d}/{r.late_ticks:4d} {ms(r.max_period_ms)} | '
-              f'{r.model_age_p99:8.1f}   {cpu}')
+              f'{r.model_age_p99:8.1f}   {cpu} | '
+              + (f'{r.timer_late:4d} {ms(r.timer_max_ms)}' if r.timer_late >= 0 else '   —'))
+
+
+def timer_probe(rate: float, seconds: float, priority: int) -> int:
+    """
+    Subprocess mode: the machine's own timing floor, no ROS (the baseline of missed periods).
+
+    A Python loop sleeping to absolute deadlines at ``rate`` Hz for ``seconds``, under
+    SCHED_FIFO ``priority`` when > 0 (as joint_sim's timer): prints ``timer <late> <max ms>``,
+    the periods longer than 1.5 Ts and the longest. What it misses, no node can hold.
+    """
+    if priority:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    period = 1.0 / rate
+    ticks = []
+    start = time.perf_counter()
+    for k in range(1, int(round(seconds * rate)) + 1):
+        deadline = start + k * period
+        while (remaining := deadline - time.perf_counter()) > 0:
+            time.sleep(remaining)
+        ticks.append(time.perf_counter())
+    periods = np.diff(ticks)
+    print(f'timer {int(np.sum(periods > 1.5 * period))} {1e3 * periods.max():.3f}', flush=True)
+    return 0
+
+
+def run_timer_probe(rate: float, seconds: float, priority: int, result: RunResult) -> None:
+    """Run :func:`timer_probe` in a subprocess and keep its figures in ``result``."""
+    output = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), '--timer-probe', str(rate),
+         str(seconds), str(priority)], capture_output=True, text=True, timeout=seconds + 60)
+    fields = output.stdout.split()
+    if output.returncode == 0 and len(fields) == 3 and fields[0] == 'timer':
+        result.timer_late, result.timer_max_ms = int(fields[1]), float(fields[2])
 
 
 def ping_publisher(seconds: float) -> int:
@@ -571,12 +607,20 @@ def main(argv: list[str] | None = None) -> int:
                         help='SCHED_FIFO priority N of the observer, N + 1 of mvc_controller, '
                              'N + 2 of joint_sim (their realtime_priority parameter; 0: default '
                              'scheduling)')
+    parser.add_argument('--no-timer-baseline', action='store_true',
+                        help='skip the bare timer loop run before each rate (the machine\'s own '
+                             'missed periods at that rate over the same window)')
     parser.add_argument('--observer', metavar='NPZ', help=argparse.SUPPRESS)
+    parser.add_argument('--timer-probe', nargs=3, metavar=('RATE', 'SECONDS', 'PRIORITY'),
+                        help=argparse.SUPPRESS)
     parser.add_argument('--ping-publisher', type=float, metavar='SECONDS',
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.ping_publisher is not None:
         return ping_publisher(args.ping_publisher)
+    if args.timer_probe is not None:
+        rate, seconds, priority = args.timer_probe
+        return timer_probe(float(rate), float(seconds), int(priority))
     if args.observer is not None:
         return observer_process(Path(args.observer), args.realtime_priority)
     seconds = 5.0 if args.quick else args.seconds
@@ -601,6 +645,9 @@ def main(argv: list[str] | None = None) -> int:
         result = run_rate(rate, seconds, args.law, folder / f'rate_{rate:g}',
                           {'FASTDDS_BUILTIN_TRANSPORTS': transport},
                           profile=rate in profile_rates, priority=args.realtime_priority)
+        if not args.no_timer_baseline:
+            run_timer_probe(rate, seconds, args.realtime_priority + 2 if args.realtime_priority
+                            else 0, result)
         results.append(result)
         if result.error:
             print(result.error)
@@ -619,7 +666,9 @@ def main(argv: list[str] | None = None) -> int:
           'header stamp (joint_sim\'s system clock, taken right before publishing), matched by '
           'the tag error = -position in controller_diagnostics; ping: one-way Float64 from '
           'another process at 100 Hz in the same run. missed = unanswered samples / answers '
-          'after the next sample / periods > 1.5 Ts.')
+          'after the next sample / periods > 1.5 Ts. bare timer: a Python loop sleeping to '
+          'absolute deadlines at the rate, no ROS, at joint_sim\'s priority, over the same '
+          'window just before: periods > 1.5 Ts the machine itself misses.')
     held = [r.rate for r in results if not r.error and r.missed == 0]
     base = next((r for r in results if not r.error and r.rate == 100.0), None)
     if base is not None:
@@ -629,6 +678,10 @@ def main(argv: list[str] | None = None) -> int:
     verdict = f'{max(held):g} Hz' if held else 'none of the rates'
     print(f'highest rate with no missed period over {seconds:g} s: {verdict} '
           '(goal >= 500 Hz over 60 s)')
+    floor = [r.rate for r in results if r.timer_late > 0]
+    if floor:
+        print(f'the bare timer loop itself missed periods at {", ".join(f"{r:g}" for r in floor)}'
+              ' Hz: no process can hold those rates on this machine')
     return 0
 
 
