@@ -53,7 +53,8 @@ class CarimaPredictor:
     """
 
     def __init__(self, model: ArxModel, observer: np.ndarray, horizon: int) -> None:
-        a_tilde = np.convolve(model.full_a_polynomial(), [1.0, -1.0])
+        a_m = model.full_a_polynomial()
+        a_tilde = np.convolve(a_m, [1.0, -1.0])
         b_poly = model.b_polynomial()      # [0]*(1+d) + b: the lag of b1 included
         t_poly = np.asarray(observer, dtype=float)
         n = len(a_tilde) - 1
@@ -90,7 +91,7 @@ class CarimaPredictor:
         #: ``free_map[j-1] @ s`` is the free response ``f(t + j)``, j = 1..N2.
         self.free_map = rows
         #: Step response ``g_j`` of ``q^-1-d B / A_m``, j = 1..N2.
-        self.step_response = self._step_response(model.full_a_polynomial(), b_poly, horizon)
+        self.step_response = self._step_response(a_m, b_poly, horizon)
         self.observer = t_poly
 
     @staticmethod

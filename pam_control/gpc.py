@@ -190,6 +190,15 @@ class GpcLaw:
         if nu == 1:
             column = g[n1 - 1:n2]
             gain = column / (float(column @ column) + self._lambda)
+        elif nu == 2:
+            # The first row of (GᵀG + λI)⁻¹Gᵀ in closed form (the default Nu; a 2x2 solve
+            # through LAPACK costs more than the rest of the rebuild).
+            big_g = np.concatenate(([0.0], g))[self._toeplitz_index]
+            first, second = big_g[:, 0], big_g[:, 1]
+            m11 = float(first @ first) + self._lambda
+            m12 = float(first @ second)
+            m22 = float(second @ second) + self._lambda
+            gain = (m22 * first - m12 * second) / (m11 * m22 - m12 * m12)
         else:
             big_g = np.concatenate(([0.0], g))[self._toeplitz_index]
             gain = np.linalg.solve(big_g.T @ big_g + self._lambda * np.eye(nu), big_g.T)[0]

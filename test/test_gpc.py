@@ -159,3 +159,21 @@ def test_hold_without_model_and_config_errors() -> None:
         GpcConfig(control_horizon=25, horizon=20)
     with pytest.raises(ConfigError, match='unknown'):
         make_law('gpc', horizn=20)
+
+
+@pytest.mark.parametrize('model', [PAM_LIKE, STABLE], ids=['pam_like', 'stable'])
+def test_two_move_gain_is_the_least_squares_solution(model: ArxModel) -> None:
+    """Nu = 2 (the default) in closed form = first row of (GᵀG + λI)⁻¹Gᵀ (CMT 1987, eq. 10)."""
+    law = make_law('gpc')
+    law.compute(0.0, np.zeros(51), model)
+    c = law.config
+    assert c.control_horizon == 2
+    predictor = CarimaPredictor(model.in_unit('rad'), np.asarray(law._observer), c.horizon)
+    g = predictor.step_response
+    n1 = c.prediction_start
+    big_g = np.column_stack([np.concatenate((np.zeros(j), g))[:c.horizon] for j in range(2)])
+    big_g = big_g[n1 - 1:]
+    first_row = np.linalg.solve(big_g.T @ big_g + law._lambda * np.eye(2), big_g.T)[0]
+    np.testing.assert_allclose(law._gain_sum, first_row.sum(), rtol=1e-10)
+    np.testing.assert_allclose(law._gain_free, first_row @ predictor.free_map[n1 - 1:],
+                               rtol=1e-9, atol=1e-12)
