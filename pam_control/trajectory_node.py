@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Duration, Time as TimeMsg
+from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -19,7 +19,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
                                     check_config, make_trajectory)
 from pam_sim.parameters import ConfigError, spec
-from pam_sim.ros_common import RELIABLE_QOS, SENSOR_QOS, Topics, declare_config, run_node
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, SerializedTemplate, Topics,
+                                declare_config, run_node)
 
 __all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']
 
@@ -42,6 +43,11 @@ class GeneratorConfig:
     preview_decimation: int = field(default=1, metadata=spec(
         'periods', 'publish the preview every n-th period (1: every Ts); a consumer indexing '
         'it by time sees the same reference while H - n + 1 covers its horizon', 1, 1000))
+
+
+def _sentinels(count: int, group: int) -> list[float]:
+    """``count`` distinct doubles no trajectory produces, marking the slots of a template."""
+    return [1e300 * (1.0 + (group * 4096 + i) / 65536.0) for i in range(count)]
 
 
 class TrajectoryGeneratorNode(Node):
@@ -71,20 +77,24 @@ class TrajectoryGeneratorNode(Node):
         self.preview_publisher = self.create_publisher(
             JointTrajectory, Topics.REFERENCE_PREVIEW, RELIABLE_QOS)
         self.valve_publisher = None
-        # Messages reused every period (hot path): one stamp shared by both headers, the arrays
-        # of the reference and of each preview point overwritten in place.
-        self._stamp_message = TimeMsg()
-        self._reference = JointState(name=[self.generator.joint_name], position=[0.0],
-                                     velocity=[0.0])
-        self._reference.header.frame_id = self.generator.frame_id
-        self._reference.header.stamp = self._stamp_message
+        # Both messages are serialised once and published as bytes with their stamp and values
+        # rewritten (hot path: converting the 51-point preview from Python costs ~145 µs).
         ts_ns = round(self.generator.sample_time * 1e9)
-        self._preview = JointTrajectory(joint_names=[self.generator.joint_name], points=[
-            JointTrajectoryPoint(positions=[0.0], velocities=[0.0], time_from_start=Duration(
-                sec=(i * ts_ns) // 1_000_000_000, nanosec=(i * ts_ns) % 1_000_000_000))
-            for i in range(self.generator.preview_horizon + 1)])
-        self._preview.header.frame_id = self.generator.frame_id
-        self._preview.header.stamp = self._stamp_message
+        points = self.generator.preview_horizon + 1
+        positions, velocities = _sentinels(points, 0), _sentinels(points, 1)
+        reference = JointState(name=[self.generator.joint_name], position=positions[:1],
+                               velocity=velocities[:1])
+        reference.header.frame_id = self.generator.frame_id
+        self._reference = SerializedTemplate(
+            reference, {'position': positions[:1], 'velocity': velocities[:1]})
+        preview = JointTrajectory(joint_names=[self.generator.joint_name], points=[
+            JointTrajectoryPoint(positions=[position], velocities=[velocity],
+                                 time_from_start=Duration(sec=(i * ts_ns) // 1_000_000_000,
+                                                          nanosec=(i * ts_ns) % 1_000_000_000))
+            for i, (position, velocity) in enumerate(zip(positions, velocities))])
+        preview.header.frame_id = self.generator.frame_id
+        self._preview = SerializedTemplate(
+            preview, {'position': positions, 'velocity': velocities})
         self._ts_ns = ts_ns
         self._preview_offsets = np.arange(self.generator.preview_horizon + 1)
         self._reference_offset = np.arange(1)
@@ -138,18 +148,11 @@ class TrajectoryGeneratorNode(Node):
         # its sample, so a step on the grid lands on the same sample in preview and reference.
         times = (sample + offsets) * self._ts_ns / 1e9
         positions, velocities = self.trajectory.sample(times)
-        self._stamp_message.sec = stamp_ns // 1_000_000_000
-        self._stamp_message.nanosec = stamp_ns % 1_000_000_000
-        self._reference.position[0] = positions[0]
-        self._reference.velocity[0] = velocities[0]
-        self.reference_publisher.publish(self._reference)
-        if not with_preview:
-            return
-        for point, position, velocity in zip(self._preview.points, positions.tolist(),
-                                             velocities.tolist()):
-            point.positions[0] = position
-            point.velocities[0] = velocity
-        self.preview_publisher.publish(self._preview)
+        self.reference_publisher.publish(self._reference.fill(
+            stamp_ns, position=positions[:1], velocity=velocities[:1]))
+        if with_preview:
+            self.preview_publisher.publish(self._preview.fill(
+                stamp_ns, position=positions, velocity=velocities))
 
     def _on_joint_state(self, message: JointState) -> None:
         if self._shape.mode != 'prbs':

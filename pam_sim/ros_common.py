@@ -10,10 +10,12 @@ import dataclasses
 import gc
 import inspect
 import os
+import struct
 import sys
 import tempfile
 from typing import Any, Callable
 
+import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
@@ -156,6 +158,61 @@ def spin_events(node: Node, until: Future | None = None) -> None:
             executor.spin_until_future_complete(until, timeout_sec=SHUTDOWN_POLL)
     finally:
         executor.shutdown()
+
+
+class SerializedTemplate:
+    """
+    A stamped message serialised once; its stamp and chosen float64 values rewritten in place.
+
+    rclpy converts a message from Python to C on every ``publish``: for a ``JointTrajectory``
+    of 51 points that is ~145 µs, while publishing the same CDR bytes costs ~3 µs. Build the
+    message with a distinct *sentinel* value in every float64 slot to be rewritten; each slot
+    is found by its sentinel's bytes in the serialised template. :meth:`fill` writes new
+    values and the stamp and returns the bytes ``Publisher.publish`` takes.
+
+    Parameters
+    ----------
+    message
+        The template, a message whose first field is a ``std_msgs/Header``.
+    slots : mapping of str to sequence of float
+        Name of a group of slots → the sentinels placed in the message for it, in the order
+        :meth:`fill` takes the values.
+
+    Raises
+    ------
+    ValueError
+        A sentinel not found exactly once, or bytes not little-endian CDR.
+
+    """
+
+    def __init__(self, message: Any, slots: dict[str, list[float]]) -> None:
+        from rclpy.serialization import serialize_message
+
+        self.data = bytearray(serialize_message(message))
+        # encapsulation header: 0x00 0x01 = CDR little endian; payload (and alignment) from 4
+        if self.data[:2] != b'\x00\x01':
+            raise ValueError('serialised message is not little-endian CDR')
+        self._doubles = np.frombuffer(self.data, dtype='<f8', offset=4,
+                                      count=(len(self.data) - 4) // 8)
+        raw = bytes(self.data)
+        self._index: dict[str, np.ndarray] = {}
+        for name, sentinels in slots.items():
+            offsets = []
+            for value in sentinels:
+                pattern = struct.pack('<d', value)
+                offset = raw.find(pattern)
+                if offset < 0 or raw.find(pattern, offset + 1) >= 0 or (offset - 4) % 8:
+                    raise ValueError(f'{name}: sentinel {value!r} not found exactly once')
+                offsets.append((offset - 4) // 8)
+            self._index[name] = np.array(offsets)
+
+    def fill(self, stamp_ns: int, **values: Any) -> bytes:
+        """Write the header stamp [ns] and each group's values; return the bytes to publish."""
+        struct.pack_into('<iI', self.data, 4, stamp_ns // 1_000_000_000,
+                         stamp_ns % 1_000_000_000)
+        for name, group in values.items():
+            self._doubles[self._index[name]] = group
+        return bytes(self.data)
 
 
 #: Highest SCHED_FIFO priority a node may ask for: leaves 99 to the kernel's own threads.

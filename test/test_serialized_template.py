@@ -1,0 +1,51 @@
+"""SerializedTemplate: the bytes it publishes decode to the message built the ordinary way."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from pam_sim.ros_common import SerializedTemplate
+
+POINTS = 51
+
+
+def preview(positions, velocities, stamp_ns: int = 0) -> JointTrajectory:
+    message = JointTrajectory(joint_names=['pam_joint'], points=[
+        JointTrajectoryPoint(positions=[p], velocities=[v],
+                             time_from_start=Duration(sec=i // 100, nanosec=(i % 100) * 10**7))
+        for i, (p, v) in enumerate(zip(positions, velocities))])
+    message.header.frame_id = 'pam_joint_link'
+    message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+    return message
+
+
+def test_filled_template_equals_the_serialised_message() -> None:
+    sentinels = [1e300 * (1 + i / 1024) for i in range(2 * POINTS)]
+    template = SerializedTemplate(preview(sentinels[:POINTS], sentinels[POINTS:]),
+                                  {'position': sentinels[:POINTS],
+                                   'velocity': sentinels[POINTS:]})
+    rng = np.random.default_rng(0)
+    for stamp_ns in (0, 12_340_000_000, 2**31 * 10**9 - 1):
+        positions, velocities = rng.normal(size=POINTS), rng.normal(size=POINTS)
+        data = template.fill(stamp_ns, position=positions, velocity=velocities)
+        # (not byte-equal: Fast CDR leaves alignment padding uninitialised)
+        expected = preview(positions, velocities, stamp_ns)
+        assert len(data) == len(serialize_message(expected))
+        assert deserialize_message(data, JointTrajectory) == expected
+
+
+def test_missing_or_repeated_sentinel_is_refused() -> None:
+    state = JointState(name=['j'], position=[7.0, 7.0], velocity=[3.0])
+    with pytest.raises(ValueError, match='not found exactly once'):
+        SerializedTemplate(state, {'position': [5.0]})
+    with pytest.raises(ValueError, match='not found exactly once'):
+        SerializedTemplate(state, {'position': [7.0]})
+    data = SerializedTemplate(state, {'velocity': [3.0]}).fill(5, velocity=[1.5])
+    expected = JointState(name=['j'], position=[7.0, 7.0], velocity=[1.5])
+    expected.header.stamp.nanosec = 5
+    assert deserialize_message(data, JointState) == expected
