@@ -186,9 +186,22 @@ class SerializedTemplate:
     """
 
     def __init__(self, message: Any, slots: dict[str, list[float]]) -> None:
-        from rclpy.serialization import serialize_message
+        from rclpy.serialization import deserialize_message, serialize_message
 
-        self.data = bytearray(serialize_message(message))
+        data = serialize_message(message)
+        # serialize_message returns its whole buffer, longer than the message (88 of 92 bytes
+        # for a JointState, 180 of 204 for a 3-point trajectory) and rosbags refuses the extra
+        # bytes: keep the shortest prefix that still decodes, what a publisher sends.
+        shortest, longest = 4, len(data)
+        while shortest < longest:
+            middle = (shortest + longest) // 2
+            try:
+                deserialize_message(data[:middle], type(message))
+            except Exception:  # noqa: BLE001 - Fast CDR's "not enough memory" for short data
+                shortest = middle + 1
+            else:
+                longest = middle
+        self.data = bytearray(data[:longest])
         # encapsulation header: 0x00 0x01 = CDR little endian; payload (and alignment) from 4
         if self.data[:2] != b'\x00\x01':
             raise ValueError('serialised message is not little-endian CDR')

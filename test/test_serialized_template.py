@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
+from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_sim.ros_common import SerializedTemplate
 
 POINTS = 51
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 def preview(positions, velocities, stamp_ns: int = 0) -> JointTrajectory:
@@ -35,8 +37,10 @@ def test_filled_template_equals_the_serialised_message() -> None:
         data = template.fill(stamp_ns, position=positions, velocity=velocities)
         # (not byte-equal: Fast CDR leaves alignment padding uninitialised)
         expected = preview(positions, velocities, stamp_ns)
-        assert len(data) == len(serialize_message(expected))
         assert deserialize_message(data, JointTrajectory) == expected
+        # exactly the CDR of the message, as a publisher sends it: rosbags reads it
+        assert TYPESTORE.deserialize_cdr(data, 'trajectory_msgs/msg/JointTrajectory').points[
+            7].positions[0] == positions[7]
 
 
 def test_missing_or_repeated_sentinel_is_refused() -> None:
@@ -49,3 +53,4 @@ def test_missing_or_repeated_sentinel_is_refused() -> None:
     expected = JointState(name=['j'], position=[7.0, 7.0], velocity=[1.5])
     expected.header.stamp.nanosec = 5
     assert deserialize_message(data, JointState) == expected
+    assert len(TYPESTORE.deserialize_cdr(data, 'sensor_msgs/msg/JointState').position) == 2
