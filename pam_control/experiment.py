@@ -32,6 +32,7 @@ Errors (unknown scenario, bad file, a node refusing a parameter, a stalled loop)
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import shutil
@@ -459,6 +460,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
                 f'{scenario.name} ({law}): the loop stalled at t = {reached:.2f} s of '
                 f'{scenario.duration:g} s after {wall:.0f} s wall time')
     finally:
+        gc.unfreeze()          # a caller running many scenarios gets its collector back
         _restore_signals(previous)
         if spinner is not None:
             spinner.shutdown()

@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from pam_sim.ros_common import Topics, run_node
+from pam_sim.ros_common import Topics, run_node, spin_single_threaded
 
 __all__ = ['BagRecorderNode', 'RecorderError', 'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
 
@@ -254,7 +254,7 @@ def main(args: list[str] | None = None) -> int:
     # no KeyboardInterrupt can land in the middle of closing the bag.
     signal.signal(signal.SIGINT, lambda *_: None)
     return run_node('bag_recorder', BagRecorderNode, args,
-                    startup_errors=(RecorderError, OSError), spin=rclpy.spin)
+                    startup_errors=(RecorderError, OSError), spin=spin_single_threaded)
 
 
 if __name__ == '__main__':

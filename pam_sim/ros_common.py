@@ -21,7 +21,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.task import Future
@@ -138,6 +138,29 @@ def refuse_invalid(config_type: type, prefix: str = ''):
 
 #: Seconds between shutdown checks while a node spins (``spin_events``).
 SHUTDOWN_POLL = 0.2
+
+
+class _ShutdownSafeExecutor(SingleThreadedExecutor):
+    """
+    rclpy's ``SingleThreadedExecutor``, safe to build while a signal shuts the context down.
+
+    rclpy 7.1's ``Executor.__init__`` fails (RCLError) once the context is shut down, before
+    it sets ``_sigint_gc``, and ``Executor.__del__`` then prints an AttributeError traceback
+    on stderr; this default makes ``__del__`` find nothing to destroy.
+    """
+
+    _sigint_gc = None
+
+
+def spin_single_threaded(node: Node) -> None:
+    """``rclpy.spin(node)``: the ``SingleThreadedExecutor`` until the context shuts down."""
+    executor = _ShutdownSafeExecutor(context=node.context)
+    try:
+        executor.add_node(node)
+        while node.context.ok():
+            executor.spin_once()
+    finally:
+        executor.shutdown()
 
 
 def spin_events(node: Node, until: Future | None = None) -> None:
@@ -276,11 +299,11 @@ def freeze_startup_objects() -> None:
     """
     Move every object alive now out of the cyclic garbage collector's reach (``gc.freeze``).
 
-    Call once the nodes are built, before the loop runs. rclpy, numpy and the nodes leave about
-    80 000 long-lived objects; a full (generation 2) collection scans them all, 20-125 ms
-    measured here, which stalls a 100 Hz loop for several periods (and a 0.2 s watchdog can
-    trip). Frozen, they are never scanned again: a full collection then costs what the loop
-    itself allocated since.
+    Call once before the loop runs (``gc.unfreeze`` undoes it). rclpy, numpy and the nodes
+    leave about 80 000 long-lived objects; a full (generation 2) collection scans them all,
+    20-125 ms measured here, which stalls a 100 Hz loop for several periods (and a 0.2 s
+    watchdog can trip). Frozen, they are never scanned again: a full collection then costs what
+    the loop itself allocated since.
     """
     gc.collect()
     gc.freeze()
@@ -329,6 +352,9 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
         print(f'{executable}: error: bad arguments: {_one_line(error)}', file=sys.stderr)
         return 2
     node = None
+    # Before the node exists: freezing takes a full collection (~50 ms), and between the node's
+    # start-up log and its spin a signal would find an executor half built.
+    freeze_startup_objects()
     try:
         try:
             node = make_node()
@@ -336,7 +362,6 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
         except (ParameterException, *startup_errors) as error:
             print(f'{executable}: error: {_one_line(error)}', file=sys.stderr)
             return 2
-        freeze_startup_objects()
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import io
 import json
 import math
@@ -37,6 +38,7 @@ def test_full_loop_tracks_and_same_seed_same_trajectory(tmp_path):
     progress: list[float] = []
     second = run_scenario(scenario, 'pid', record_bag=False, progress=progress.append)
     assert progress == [1.0, 2.0, 3.0]                    # every simulated second
+    assert gc.get_freeze_count() == 0                     # the run froze, then unfroze
     other_seed = run_scenario(scenario, 'pid', seed=4, record_bag=False)
     assert first.metrics.samples == second.metrics.samples == 300
     np.testing.assert_allclose(first.series.time, np.arange(300) * 0.01, atol=1e-12)

@@ -72,13 +72,34 @@ def test_freeze_startup_objects_takes_them_out_of_collections() -> None:
     """After the freeze a full collection scans only what was made since (issue 4, latency)."""
     from pam_sim.ros_common import freeze_startup_objects
 
-    assert gc.get_freeze_count() == 0
+    before = gc.get_freeze_count()
     try:
         freeze_startup_objects()
         frozen = gc.get_freeze_count()
-        assert frozen > 1000
+        assert frozen > max(1000, before)
         fresh = [[i] for i in range(100)]
         assert len(gc.get_objects(generation=2)) + len(gc.get_objects(generation=0)) \
             < frozen / 10, len(fresh)
     finally:
         gc.unfreeze()
+
+
+def test_executor_built_after_shutdown_leaves_no_traceback() -> None:
+    """A signal shutting the context down right before the spin: an error, but no __del__ noise."""
+    import rclpy
+    from rclpy.context import Context
+
+    from pam_sim.ros_common import _ShutdownSafeExecutor
+
+    context = Context()
+    rclpy.init(context=context)
+    rclpy.shutdown(context=context)
+    unraisable = []
+    previous, sys.unraisablehook = sys.unraisablehook, unraisable.append
+    try:
+        with pytest.raises(Exception):
+            _ShutdownSafeExecutor(context=context)
+        gc.collect()
+    finally:
+        sys.unraisablehook = previous
+    assert unraisable == []
