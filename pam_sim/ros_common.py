@@ -285,7 +285,10 @@ def apply_realtime_priority(node: Node) -> int:
         '/proc/self/task') else [0]
     try:
         for thread in threads:
-            os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
+            try:
+                os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
+            except ProcessLookupError:
+                pass                    # a thread that ended meanwhile
     except (PermissionError, AttributeError, OSError) as error:
         node.get_logger().warning(
             f'realtime_priority {priority} not applied ({error}): running under the default '
