@@ -120,13 +120,16 @@ def ros_subprocess_env(tmp_path) -> Iterator[dict]:
 
     The subprocess uses Fast DDS's UDPv4 transport only, so it creates no shared-memory
     segments another session's clean-up could remove under it (nor leaves any when killed);
-    at teardown Fast DDS's own ``fastdds shm clean`` still removes any segment no live process
-    holds any more.
+    at teardown the harness's sweep still removes any segment made during the test that no live
+    process holds (the one clean-up of every test; ``scripts/env.sh`` runs ``fastdds shm clean``
+    once at the end of a session).
     """
-    import subprocess
     import sys
     from pathlib import Path
 
+    from process_harness import clean_shm, shm_segments
+
+    before = shm_segments()
     bin_dir = str(Path(sys.executable).parent)
     env = dict(os.environ, PYTHONUNBUFFERED='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                ROS_LOG_DIR=str(tmp_path / 'ros_log'), FASTDDS_BUILTIN_TRANSPORTS='UDPv4',
@@ -135,10 +138,7 @@ def ros_subprocess_env(tmp_path) -> Iterator[dict]:
     try:
         yield env
     finally:
-        fastdds = Path(bin_dir) / 'fastdds'
-        if fastdds.exists():
-            subprocess.run([str(fastdds), 'shm', 'clean'], env=env, timeout=30,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+        clean_shm(before)
 
 
 @pytest.fixture
