@@ -183,6 +183,17 @@ def spin_events(node: Node, until: Future | None = None) -> None:
         executor.shutdown()
 
 
+def _cdr_length(data: bytes, message_type: type) -> int:
+    """Bytes of the CDR message at the start of ``data`` (4 of encapsulation + the payload)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    package = message_type.__module__.split('.')[0]
+    store = get_typestore(Stores.ROS2_JAZZY)
+    definition = store.get_msgdef(f'{package}/msg/{message_type.__name__}')
+    _, end = definition.deserialize_cdr_le(data[4:], 0, definition.cls, store)
+    return 4 + end
+
+
 class SerializedTemplate:
     """
     A stamped message serialised once; its stamp and chosen float64 values rewritten in place.
@@ -209,22 +220,13 @@ class SerializedTemplate:
     """
 
     def __init__(self, message: Any, slots: dict[str, list[float]]) -> None:
-        from rclpy.serialization import deserialize_message, serialize_message
+        from rclpy.serialization import serialize_message
 
         data = serialize_message(message)
-        # serialize_message returns its whole buffer, longer than the message (88 of 92 bytes
-        # for a JointState, 180 of 204 for a 3-point trajectory) and rosbags refuses the extra
-        # bytes: keep the shortest prefix that still decodes, what a publisher sends.
-        shortest, longest = 4, len(data)
-        while shortest < longest:
-            middle = (shortest + longest) // 2
-            try:
-                deserialize_message(data[:middle], type(message))
-            except Exception:  # noqa: BLE001 - Fast CDR's "not enough memory" for short data
-                shortest = middle + 1
-            else:
-                longest = middle
-        self.data = bytearray(data[:longest])
+        # serialize_message returns a buffer longer than the message (88 of 92 bytes for a
+        # JointState, 2492 of 2900 for a 51-point trajectory) and readers refuse the extra
+        # bytes: keep what rosbags' reader of the type consumes, what a publisher sends.
+        self.data = bytearray(data[:_cdr_length(data, type(message))])
         # encapsulation header: 0x00 0x01 = CDR little endian; payload (and alignment) from 4
         if self.data[:2] != b'\x00\x01':
             raise ValueError('serialised message is not little-endian CDR')

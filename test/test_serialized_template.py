@@ -54,3 +54,58 @@ def test_missing_or_repeated_sentinel_is_refused() -> None:
     expected.header.stamp.nanosec = 5
     assert deserialize_message(data, JointState) == expected
     assert len(TYPESTORE.deserialize_cdr(data, 'sensor_msgs/msg/JointState').position) == 2
+
+
+def test_generator_bytes_read_by_a_strict_reader(ros_context, spin_nodes, wait_until) -> None:
+    """Over DDS, the generator's templated reference and preview decode with rosbags' reader."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from pam_control.trajectory_node import TrajectoryGeneratorNode
+
+    generator = TrajectoryGeneratorNode(context=ros_context, parameter_overrides=[
+        Parameter('mode', value='sine')])
+    probe = rclpy.create_node('template_probe', context=ros_context)
+    received: dict[str, bytes] = {}
+    for topic, kind in (('reference', JointState), ('reference_preview', JointTrajectory)):
+        probe.create_subscription(kind, topic,
+                                  lambda data, topic=topic: received.setdefault(topic, data),
+                                  10, raw=True)
+    spin_nodes(generator, probe)
+    assert wait_until(lambda: len(received) == 2, timeout=20.0)
+    # rosbags checks that the message ends where the bytes end, as Fast CDR's C++ readers do
+    reference = TYPESTORE.deserialize_cdr(received['reference'], 'sensor_msgs/msg/JointState')
+    preview_message = TYPESTORE.deserialize_cdr(received['reference_preview'],
+                                                'trajectory_msgs/msg/JointTrajectory')
+    assert list(reference.name) == ['pam_joint'] and len(preview_message.points) == 51
+    assert all(abs(p.positions[0]) < 1.0 for p in preview_message.points)
+
+
+def test_template_length_is_what_a_publisher_sends(ros_context, spin_nodes, wait_until) -> None:
+    """Over DDS: a template holds exactly the bytes an ordinary publish of its message sends."""
+    import rclpy
+
+    messages = {
+        'trajectory': JointTrajectory(joint_names=['pam_joint'], points=[
+            JointTrajectoryPoint(positions=[0.1 * i], velocities=[0.0],
+                                 time_from_start=Duration(nanosec=i * 10_000_000))
+            for i in range(POINTS)]),
+        'state': JointState(name=['pam_joint'], position=[1.0], velocity=[2.0])}
+    node = rclpy.create_node('template_length_probe', context=ros_context)
+    received: dict[str, bytes] = {}
+    publishers = {}
+    for topic, message in messages.items():
+        node.create_subscription(type(message), topic,
+                                 lambda data, topic=topic: received.setdefault(topic, data),
+                                 10, raw=True)
+        publishers[topic] = node.create_publisher(type(message), topic, 10)
+    spin_nodes(node)
+
+    def publish_until_received() -> bool:
+        for topic, message in messages.items():
+            publishers[topic].publish(message)
+        return len(received) == len(messages)
+
+    assert wait_until(publish_until_received, timeout=20.0, poll=0.05)
+    for topic, message in messages.items():
+        assert len(SerializedTemplate(message, {}).data) == len(received[topic]), topic
