@@ -429,16 +429,27 @@ class Observer:
                           since: float = 0.0) -> bool:
         return self.wait_for(lambda: self.count(topic, since) >= count, timeout)
 
-    def call(self, client: Any, request: Any, timeout: float = 10.0) -> Any:
-        """Call a service from the test thread (the executor thread completes the future)."""
+    def call(self, client: Any, request: Any, timeout: float = 10.0,
+             attempts: int = 3) -> Any:
+        """
+        Call a service from the test thread (the executor thread completes the future).
+
+        ``wait_for_service`` sees the server's request reader only: a request sent before the
+        server has matched this client's response reader gets an answer DDS drops (a known
+        race of ROS 2 services), so an unanswered request is sent again, ``attempts`` times in
+        ``timeout`` s. Only idempotent requests (get/set parameters) go through here.
+        """
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f'service {client.srv_name} not available after {timeout} s')
-        future = client.call_async(request)
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
-            raise TimeoutError(f'no answer from {client.srv_name} within {timeout} s')
-        return future.result()
+        for _ in range(attempts):
+            future = client.call_async(request)
+            done = threading.Event()
+            future.add_done_callback(lambda _: done.set())
+            if done.wait(timeout / attempts):
+                return future.result()
+            client.remove_pending_request(future)
+        raise TimeoutError(f'no answer from {client.srv_name} within {timeout} s '
+                           f'({attempts} requests)')
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=5.0)
