@@ -246,6 +246,13 @@ class MvcControllerNode(Node):
             if self._estimate is None:
                 self.get_logger().info('first arx_params received')
             self._estimate, self._estimate_key = model, key
+            if self._adaptive:
+                # The per-model work now, between samples, not on the next sample's path from
+                # joint_states to valve_command; a failure is the next compute's to report.
+                try:
+                    self._law.prepare(model)
+                except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+                    pass
         # Ages count in the loop's own time (joint_states stamps), whatever the node clock.
         latest = self._joint.last_time
         self._estimate_time = latest if math.isfinite(latest) else None

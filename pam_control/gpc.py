@@ -178,7 +178,8 @@ class GpcLaw:
         self._advance(y)
         self._u_before = self._u_last
 
-    def _prepare(self, model: ArxModel) -> None:
+    def prepare(self, model: ArxModel) -> None:
+        """Build the predictor and gains for ``model`` now (a no-op for the model in use)."""
         key = (model.a, model.b, model.delay, model.integrator, model.output_unit)
         if key == self._key:
             return
@@ -263,7 +264,7 @@ class GpcLaw:
             self.diagnostics = ControllerDiagnostics(r0 - y, c.hold_voltage, False, False,
                                                      self.name, model_ready=False)
             return c.hold_voltage
-        self._prepare(model)
+        self.prepare(model)
         self._advance(y)
         state = np.array(self._y_f[:self._n_y] + self._du_f[:self._n_u])
         n2 = c.horizon

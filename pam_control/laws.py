@@ -47,6 +47,14 @@ class ControlLaw(Protocol):
         (None while there is none: model-based laws then hold the valve's centre).
         """
 
+    def prepare(self, model: ArxModel) -> None:
+        """
+        Do the work that depends on the model alone, now.
+
+        The controller node calls it when a new estimate arrives, so that the ``compute`` of
+        the next sample, on the loop's critical path, finds it done (GPC's rebuild is ~60 µs).
+        """
+
     def reset(self) -> None:
         """Forget all internal state."""
 

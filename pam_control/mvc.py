@@ -99,7 +99,13 @@ class MvcLaw:
                                                  self.name, model_ready=False)
         self.problem: str | None = None
 
-    def _prepare(self, model: ArxModel) -> None:
+    def prepare(self, model: ArxModel) -> None:
+        """Solve eq. 22 and check the zeros of B for ``model`` now (and the fallback's gains)."""
+        self._prepare_own(model)
+        if self.problem is not None and not self.config.mvc_strict:
+            self._fallback.prepare(model)
+
+    def _prepare_own(self, model: ArxModel) -> None:
         key = (model.a, model.b, model.delay, model.integrator, model.output_unit, model.offset)
         if key == self._key:
             return
@@ -129,7 +135,7 @@ class MvcLaw:
             self.diagnostics = ControllerDiagnostics(r0 - y, u, False, False, self.name,
                                                      model_ready=False)
             return u
-        self._prepare(model)
+        self.prepare(model)
         self._push(self._y_hist, y)
         if self.problem is not None and not c.mvc_strict:
             u = self._fallback.compute(y, reference, model)

@@ -105,6 +105,9 @@ class PidLaw:
         self.diagnostics = ControllerDiagnostics(0.0, self.config.output_offset, False, False,
                                                  self.name)
 
+    def prepare(self, model: ArxModel) -> None:
+        """Nothing to do: the PID uses no model."""
+
     def compute(self, y: float, reference: np.ndarray, model: ArxModel | None = None) -> float:
         """Valve voltage [V] for the angle ``y`` [rad] and ``reference[i] = r(t_k + i·Ts)``."""
         y = float(y)

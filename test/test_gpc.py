@@ -177,3 +177,17 @@ def test_two_move_gain_is_the_least_squares_solution(model: ArxModel) -> None:
     np.testing.assert_allclose(law._gain_sum, first_row.sum(), rtol=1e-10)
     np.testing.assert_allclose(law._gain_free, first_row @ predictor.free_map[n1 - 1:],
                                rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize('name', ['gpc', 'mvc', 'pid'])
+def test_prepare_ahead_changes_nothing_but_when(name: str) -> None:
+    """``prepare(model)`` on arrival, then ``compute``: the same voltages as computing alone."""
+    rng = np.random.default_rng(3)
+    models = [replace(PAM_LIKE, a=tuple(np.array(PAM_LIKE.a) + 1e-3 * rng.standard_normal(3)))
+              for _ in range(40)]
+    ahead, alone = make_law(name), make_law(name)
+    reference = np.full(51, 0.1)
+    for k, model in enumerate(models):
+        y = 0.001 * k
+        ahead.prepare(model)
+        assert ahead.compute(y, reference, model) == alone.compute(y, reference, model)
