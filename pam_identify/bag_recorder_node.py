@@ -7,17 +7,19 @@ import queue
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from pam_identify.bag_io import flush_writer
 from pam_sim.ros_common import Topics, run_node, spin_single_threaded
 
 __all__ = ['BagRecorderNode', 'RecorderError', 'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
@@ -31,6 +33,8 @@ STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 # Reliable and deep: the recorder must not drop what a reliable publisher offers in a burst.
 RECORDER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+# Range of flush_period [s]: what a SIGKILL or a power loss may cost at most, in wall time.
+FLUSH_PERIOD_RANGE = (0.01, 60.0)
 
 
 class RecorderError(ValueError):
@@ -53,13 +57,19 @@ class BagWriterThread:
 
     The sqlite3 storage may only be used from the thread that opened it, and the executor
     calling the subscriptions is not necessarily the thread that built the node; a writer
-    thread serves both storages alike and keeps disk I/O out of the callbacks.
+    thread serves both storages alike and keeps disk I/O out of the callbacks. What it has
+    written is put on disk (:func:`~pam_identify.bag_io.flush_writer`) at most
+    ``flush_period`` [s, wall clock] after it was written, so a SIGKILL or a power loss costs
+    at most that much of the recording (``pam_identify reindex`` makes such a bag complete).
     """
 
-    def __init__(self, path: Path, storage: StoragePlugin, typestore: Any) -> None:
+    def __init__(self, path: Path, storage: StoragePlugin, typestore: Any,
+                 flush_period: float = 1.0) -> None:
         self.counts: dict[str, int] = {}
+        self.flushes = 0
         self.error: str | None = None
         self._typestore = typestore
+        self._flush_period = flush_period
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._closed = False
         self._close_lock = threading.Lock()
@@ -105,13 +115,25 @@ class BagWriterThread:
             return
         opened.put(None)
         connections: dict[str, Any] = {}
+        flush_at = None        # monotonic time [s] by which the oldest unflushed item is flushed
         try:
             while True:
-                item = self._queue.get()
+                try:
+                    item = self._queue.get(timeout=None if flush_at is None else max(
+                        0.0, flush_at - time.monotonic()))
+                except queue.Empty:
+                    item = None
+                if flush_at is not None and time.monotonic() >= flush_at:
+                    flush_at = None
+                    self._flush(writer)
+                if item is None:
+                    continue
                 if item[0] == 'close':
                     break
                 if self.error is not None:
                     continue
+                if flush_at is None:
+                    flush_at = time.monotonic() + self._flush_period
                 try:
                     if item[0] == 'add':
                         connections[item[1]] = writer.add_connection(
@@ -124,6 +146,15 @@ class BagWriterThread:
                     self.error = f'{type(error).__name__}: {error}'
         finally:
             writer.close()
+
+    def _flush(self, writer: Writer) -> None:
+        if self.error is not None:
+            return
+        try:
+            flush_writer(writer)
+            self.flushes += 1
+        except Exception as error:  # noqa: BLE001 - keep the bag closable
+            self.error = f'flush failed: {type(error).__name__}: {error}'
 
 
 class BagRecorderNode(Node):
@@ -165,6 +196,12 @@ class BagRecorderNode(Node):
         self.declare_parameter('discovery_period', 0.2, text(
             description='how often the graph is searched for the topics still missing [s]',
             read_only=True))
+        low, high = FLUSH_PERIOD_RANGE
+        flush_period = self.declare_parameter('flush_period', 1.0, text(
+            description='what is recorded reaches the disk at most this long after it arrived '
+                        '(mcap chunk closed, sqlite3 transaction committed), the most a SIGKILL '
+                        'or power loss can cost [s, wall clock]', read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])).value
         if storage not in STORAGES:
             raise RecorderError(f'storage must be one of mcap, sqlite3, got {storage!r}')
         types = list(types or [])
@@ -185,7 +222,8 @@ class BagRecorderNode(Node):
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
         self._recording: dict[str, Any] = {}
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = BagWriterThread(self.bag_path, STORAGES[storage], self._typestore)
+        self._writer = BagWriterThread(self.bag_path, STORAGES[storage], self._typestore,
+                                       flush_period)
         for name, type_name in wanted.items():
             if type_name:
                 self._subscribe(name, type_name)
@@ -195,7 +233,8 @@ class BagRecorderNode(Node):
         self._discover()
         self.context.on_shutdown(self.close)
         self.get_logger().info(
-            f'recording {len(wanted)} topic(s) into {self.bag_path} ({storage})')
+            f'recording {len(wanted)} topic(s) into {self.bag_path} ({storage}, on disk '
+            f'every {flush_period:g} s)')
 
     @property
     def closed(self) -> bool:

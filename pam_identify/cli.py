@@ -7,6 +7,7 @@ Usage::
                  [--nb 2] [--integrator] [--delay auto|N] [--seed S]
                  [--input-topic valve_command] [--output-topic joint_states] [--joint pam_joint]
                  [--validate BAG2] [--out MODEL.yaml] [--report-dir DIR]
+    pam_identify reindex BAG [BAG ...]     # rebuild metadata.yaml of a bag whose recorder died
 
 Examples::
 
@@ -41,7 +42,8 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from pam_identify.arx import ModelError
-from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
+from pam_identify.bag_io import (BagError, IdentificationData, one_line,
+                                 read_identification_data, reindex_bag)
 from pam_identify.ga import GaSettings
 from pam_identify.identification import identify
 from pam_identify.model_file import save_model
@@ -296,7 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
             '    with --validate validation.png (fit % = 100 (1 - NRMSE), as MATLAB compare).\n'
             'Progress per generation goes to stderr; the summary to stdout.\n'
             'exit codes: 0 success, 2 bad input (one line on stderr, nothing written),\n'
-            '  1 an output could not be written.'))
+            '  1 an output could not be written.\n'
+            'A bag whose recorder was killed (no metadata.yaml): pam_identify reindex BAG.'))
     parser.add_argument('bag', type=Path, metavar='BAG',
                         help='rosbag2 directory (mcap or sqlite3) or a single .mcap/.db3 file')
     parser.add_argument('--method', choices=(*METHODS, 'all'), default='mga',
@@ -359,8 +362,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def build_reindex_parser() -> argparse.ArgumentParser:
+    """Build the argument parser of ``pam_identify reindex``."""
+    parser = argparse.ArgumentParser(
+        prog=f'{PROG} reindex', description=(
+            'Rebuild metadata.yaml of a rosbag2 bag directory from its storage files, like '
+            '`ros2 bag reindex`: for a bag whose recorder was killed (SIGKILL, power loss) '
+            'before closing it. A torn mcap tail is cut and the footer written, an open '
+            'sqlite3 transaction rolled back; an existing metadata.yaml is replaced. Prints '
+            'one line per bag (topics, counts, repairs); exit code 2 and one line on stderr '
+            'when a bag cannot be rebuilt.'))
+    parser.add_argument('bags', type=Path, nargs='+', metavar='BAG',
+                        help='bag directory (holding .mcap or .db3 files)')
+    return parser
+
+
+def reindex_main(argv: Sequence[str]) -> int:
+    """``pam_identify reindex BAG [BAG ...]``; returns the exit code."""
+    args = build_reindex_parser().parse_args(argv)
+    status = EXIT_OK
+    for bag in args.bags:
+        try:
+            print(reindex_bag(bag).summary())
+        except (BagError, OSError) as err:
+            print(f'{PROG}: error: {one_line(str(err))}', file=sys.stderr)
+            status = EXIT_BAD_INPUT
+    return status
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Console entry point; returns the exit code."""
+    """Console entry point (``reindex`` as first argument: :func:`reindex_main`)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ['reindex']:
+        return reindex_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return identify_bag(**vars(args))

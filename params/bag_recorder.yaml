@@ -18,5 +18,9 @@
     storage: mcap
     # How often the graph is searched for topics not yet subscribed [s].
     discovery_period: 0.2
+    # What is recorded reaches the disk at most this long after it arrived (mcap chunk closed,
+    # sqlite3 transaction committed): the most a SIGKILL or a power loss can cost [s, wall
+    # clock, 0.01..60]. `pam_identify reindex BAG` then makes such a bag complete.
+    flush_period: 1.0
     # Lockstep runs: log times follow the simulated /clock, like the joint_sim stamps.
     use_sim_time: false
