@@ -581,9 +581,13 @@ def _mcap_data_end(stream: BinaryIO, size: int) -> int:
         op, length = struct.unpack('<BQ', stream.read(9))
         if op in (0, _MCAP_DATA_END_OP) or pos + 9 + length > size:
             break                                  # torn or zero-filled tail, or the summary
-        if pos == len(MCAP_MAGIC) and op != _MCAP_HEADER:
-            return 0
-        if op == _MCAP_CHUNK and not _chunk_whole(stream.read(length)):
+        if pos == len(MCAP_MAGIC):
+            header = stream.read(length)
+            if op != _MCAP_HEADER or not header.strip(b'\0'):
+                return 0                           # the header record itself torn
+            if header[4:4 + struct.unpack_from('<I', header)[0]] != b'ros2':
+                raise BagError(stream.name, 'not a rosbag2 mcap file (profile is not ros2)')
+        elif op == _MCAP_CHUNK and not _chunk_whole(stream.read(length)):
             break
         pos += 9 + length
         whole = pos
@@ -602,11 +606,10 @@ def _repair_mcap(path: Path) -> str | None:
         return None
     with path.open('r+b') as stream:
         size = stream.seek(0, os.SEEK_END)
+        stream.seek(0)
+        if not MCAP_MAGIC.startswith(stream.read(len(MCAP_MAGIC))):
+            raise BagError(path, 'not an mcap file (no mcap magic at its start)')
         end = _mcap_data_end(stream, size)
-        if end == 0 and size >= len(MCAP_MAGIC):
-            stream.seek(0)
-            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                raise BagError(path, 'not an mcap file (no mcap magic at its start)')
         stream.truncate(end)
         stream.seek(end)
         if end == 0:   # not even the header reached the disk: an empty bag

@@ -196,7 +196,8 @@ def test_subprocess_sigterm_racing_the_wait_set_exits_0(tmp_path, ros_subprocess
 
 @pytest.mark.parametrize('param, reason', [('storage:=zip', 'storage must be one of'),
                                            ('types:=[std_msgs/msg/Nope]',
-                                            'unknown message type')])
+                                            'unknown message type'),
+                                           ('flush_period:=0.0', 'flush_period out of range')])
 def test_subprocess_bad_parameter_exits_2_with_one_line(param, reason, tmp_path,
                                                         ros_subprocess_env):
     process = start_recorder(ros_subprocess_env, tmp_path / 'bag', 'mcap',
@@ -206,6 +207,32 @@ def test_subprocess_bad_parameter_exits_2_with_one_line(param, reason, tmp_path,
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and reason in lines[0], stderr
     assert not (tmp_path / 'bag').exists()
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_writer_thread_puts_messages_on_disk_within_flush_period(storage, tmp_path):
+    import shutil
+
+    from pam_identify.bag_io import reindex_bag
+    from pam_identify.bag_recorder_node import STORAGES, BagWriterThread
+
+    period = 0.2
+    writer = BagWriterThread(tmp_path / 'bag', STORAGES[storage], TYPESTORE, period)
+    try:
+        writer.add_connection('/valve_command', 'std_msgs/msg/Float64')
+        for k in range(50):
+            raw = TYPESTORE.serialize_cdr(TYPESTORE.types['std_msgs/msg/Float64'](data=k),
+                                          'std_msgs/msg/Float64')
+            writer.write('/valve_command', 1_000_000 * (k + 1), bytes(raw))
+        time.sleep(period + 0.3)       # the flush is due `period` after the first write
+        shutil.copytree(tmp_path / 'bag', tmp_path / 'killed')    # what a SIGKILL would leave
+        assert writer.flushes >= 1
+    finally:
+        writer.close()
+    assert reindex_bag(tmp_path / 'killed').topics == {
+        '/valve_command': ('std_msgs/msg/Float64', 50)}
+    assert [m.data for _, m in read_bag(tmp_path / 'killed')['/valve_command']] == \
+        [float(k) for k in range(50)]
 
 
 def test_lockstep_run_recorded_on_simulated_time(tmp_path, ros_context, spin_nodes,
