@@ -32,7 +32,7 @@ def float64_cdr(value: float) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[FLOAT64](data=value), FLOAT64))
 
 
-def values(bag: Path) -> dict[str, list[float]]:
+def bag_values(bag: Path) -> dict[str, list[float]]:
     """Every topic's message values (Float64 data), read with rosbags' Reader, in log order."""
     out: dict[str, list[float]] = {}
     with Reader(bag) as reader:
@@ -43,7 +43,7 @@ def values(bag: Path) -> dict[str, list[float]]:
 
 
 def crashed_copy(bag: Path, target: Path) -> Path:
-    """The files a writer still open on ``bag`` has on disk now: what a SIGKILL leaves."""
+    """Copy the files a writer still open on ``bag`` has on disk now: what a SIGKILL leaves."""
     shutil.copytree(bag, target)
     return target
 
@@ -80,10 +80,9 @@ def test_flush_writer_puts_what_was_written_on_disk(storage: str, tmp_path: Path
         writer.close()
     result = reindex_bag(copy)
     assert result.topics == {'/a': (FLOAT64, 300), '/b': (FLOAT64, 300)}
-    assert values(copy) == {'/a': list(map(float, range(300))),
-                            '/b': list(map(float, range(300)))}
-    assert values(tmp_path / 'bag') == {'/a': list(map(float, range(400))),
-                                        '/b': list(map(float, range(400)))}
+    first_300, all_400 = list(map(float, range(300))), list(map(float, range(400)))
+    assert bag_values(copy) == {'/a': first_300, '/b': first_300}
+    assert bag_values(tmp_path / 'bag') == {'/a': all_400, '/b': all_400}
 
 
 @pytest.mark.parametrize('storage', STORAGES)
@@ -128,7 +127,7 @@ def test_truncated_mcap_keeps_every_whole_chunk(tmp_path: Path) -> None:
         # rosbags writes each chunk's message index (two channels, 100 entries each) after it
         whole = 100 * sum(1 for end in ends if end - 2 * (9 + 6 + 16 * 100) <= cut)
         expected = list(map(float, range(whole)))
-        got = values(bag) if whole else {}
+        got = bag_values(bag) if whole else {}
         assert got == ({'/a': expected, '/b': expected} if whole else {}), (cut, result)
         assert result.message_count == 2 * whole
         assert reindex_bag(bag).repaired == {}      # a second reindex finds it whole
