@@ -33,7 +33,12 @@ figure spans sim → controller → DDS back to a reader (about what joint_sim i
 A missed period: a sample whose command is missing or arrived after the next sample's stamp (the
 voltage then came late for that period), or a sample period more than 1.5 Ts (a late tick). The
 baseline in every run is the raw one-way DDS latency of a bare ``std_msgs/Float64`` ping at
-100 Hz from a separate process to the same observer (``data`` = send time).
+100 Hz from a separate process to the same observer (``data`` = send time). The machine's own
+floor of missed periods is measured after each rate over the same window (``--no-timer-baseline``
+skips it): a bare Python loop sleeping to absolute deadlines, and the same loop in C
+(``bench/timer_floor.c``, built with the system's ``cc`` when there is one: clock_nanosleep to
+absolute deadlines, SCHED_FIFO, memory locked), beside the CPU time the hypervisor stole from
+the VM meanwhile (``/proc/stat``).
 
 All processes run on loopback in a domain of their own (test/process_harness.py), with an
 infinite participant lease (``LEASE_PROFILE``; an own ``FASTRTPS_DEFAULT_PROFILES_FILE`` takes
@@ -262,6 +267,9 @@ class RunResult:
     cpu: dict[str, float] = field(default_factory=dict)   # % of one core
     timer_late: int = -1                # bare timer loop: periods > 1.5 Ts (-1: not run)
     timer_max_ms: float = math.nan      # bare timer loop: longest period
+    c_timer_late: int = -1              # the same loop in C (timer_floor.c; -1: not run)
+    c_timer_max_ms: float = math.nan
+    steal_ms: float = math.nan          # CPU time the hypervisor took from this VM meanwhile
     error: str = ''
     profile: str = ''
 
@@ -505,9 +513,11 @@ def ms(value: float) -> str:
 
 def print_table(results: list[RunResult]) -> None:
     print('\nrate   window samples achieved | loop latency ms        | ping ms         | '
-          'missed: none/late/tick max period | model age  CPU % of a core        | bare timer')
+          'missed: none/late/tick max period | model age  CPU % of a core        | bare timer   | '
+          'C timer      | steal')
     print('Hz     s      in win  Hz       | p50     p99     max    | p50     p99     | '
-          '                      ms         | p99 [Ts]   sim est ctl traj obs | late max ms')
+          '                      ms         | p99 [Ts]   sim est ctl traj obs | late max ms  | '
+          'late max ms  | ms')
     for r in results:
         if r.error:
             print(f'{r.rate:<6.0f} FAILED: {r.error.splitlines()[0]}')
@@ -521,7 +531,9 @@ def print_table(results: list[RunResult]) -> None:
               f'{ms(percentile_ms(r.ping, 50))} {ms(percentile_ms(r.ping, 99))} | '
               f'{r.unanswered:6d}/{r.late_answers:4d}/{r.late_ticks:4d} {ms(r.max_period_ms)} | '
               f'{r.model_age_p99:8.1f}   {cpu} | '
-              + (f'{r.timer_late:4d} {ms(r.timer_max_ms)}' if r.timer_late >= 0 else '   —'))
+              + (f'{r.timer_late:4d} {ms(r.timer_max_ms)}' if r.timer_late >= 0 else '   —')
+              + ' | ' + (f'{r.c_timer_late:4d} {ms(r.c_timer_max_ms)}' if r.c_timer_late >= 0
+                         else '   —') + f' | {r.steal_ms:7.0f}')
 
 
 def timer_probe(rate: float, seconds: float, priority: int) -> int:
@@ -555,6 +567,37 @@ def run_timer_probe(rate: float, seconds: float, priority: int, result: RunResul
     fields = output.stdout.split()
     if output.returncode == 0 and len(fields) == 3 and fields[0] == 'timer':
         result.timer_late, result.timer_max_ms = int(fields[1]), float(fields[2])
+
+
+def steal_ms() -> float:
+    """CPU time [ms] the hypervisor has taken from this machine since boot (/proc/stat)."""
+    try:
+        fields = Path('/proc/stat').read_text().split('\n', 1)[0].split()
+    except OSError:
+        return math.nan
+    return 1e3 * int(fields[8]) / os.sysconf('SC_CLK_TCK') if len(fields) > 8 else math.nan
+
+
+def build_c_timer(folder: Path) -> Path | None:
+    """Compile ``timer_floor.c`` into ``folder`` with the system's ``cc`` (None: no compiler)."""
+    executable = folder / 'timer_floor'
+    try:
+        subprocess.run(['cc', '-O2', '-o', str(executable),
+                        str(Path(__file__).with_name('timer_floor.c'))],
+                       check=True, capture_output=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return executable
+
+
+def run_c_timer(executable: Path, rate: float, seconds: float, priority: int,
+                result: RunResult) -> None:
+    """Run the C timer loop and keep its figures in ``result``."""
+    output = subprocess.run([str(executable), f'{rate:g}', f'{seconds:g}', str(priority)],
+                            capture_output=True, text=True, timeout=seconds + 60)
+    fields = output.stdout.split()
+    if output.returncode == 0 and len(fields) == 3 and fields[0] == 'c_timer':
+        result.c_timer_late, result.c_timer_max_ms = int(fields[1]), float(fields[2])
 
 
 def ping_publisher(seconds: float) -> int:
@@ -639,6 +682,7 @@ def main(argv: list[str] | None = None) -> int:
           f'transport {transport}, realtime priority {args.realtime_priority}, Fast DDS profile '
           f'{os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]}, logs in {folder}, '
           f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
+    c_timer = None if args.no_timer_baseline else build_c_timer(folder)
     results: list[RunResult] = []
     for rate in rates:
         print(f'-- {rate:g} Hz ...', flush=True)
@@ -646,8 +690,12 @@ def main(argv: list[str] | None = None) -> int:
                           {'FASTDDS_BUILTIN_TRANSPORTS': transport},
                           profile=rate in profile_rates, priority=args.realtime_priority)
         if not args.no_timer_baseline:
-            run_timer_probe(rate, seconds, args.realtime_priority + 2 if args.realtime_priority
-                            else 0, result)
+            timer_priority = args.realtime_priority + 2 if args.realtime_priority else 0
+            steal_before = steal_ms()
+            run_timer_probe(rate, seconds, timer_priority, result)
+            if c_timer is not None:
+                run_c_timer(c_timer, rate, seconds, timer_priority, result)
+            result.steal_ms = steal_ms() - steal_before
         results.append(result)
         if result.error:
             print(result.error)
@@ -668,7 +716,9 @@ def main(argv: list[str] | None = None) -> int:
           'another process at 100 Hz in the same run. missed = unanswered samples / answers '
           'after the next sample / periods > 1.5 Ts. bare timer: a Python loop sleeping to '
           'absolute deadlines at the rate, no ROS, at joint_sim\'s priority, over the same '
-          'window just before: periods > 1.5 Ts the machine itself misses.')
+          'window just before: periods > 1.5 Ts the machine itself misses; C timer: the same '
+          'loop in C (bench/timer_floor.c, clock_nanosleep to absolute deadlines, memory '
+          'locked); steal: CPU time the hypervisor took from this VM over those two loops.')
     held = [r.rate for r in results if not r.error and r.missed == 0]
     base = next((r for r in results if not r.error and r.rate == 100.0), None)
     if base is not None:
@@ -682,6 +732,10 @@ def main(argv: list[str] | None = None) -> int:
     if floor:
         print(f'the bare timer loop itself missed periods at {", ".join(f"{r:g}" for r in floor)}'
               ' Hz: no process can hold those rates on this machine')
+    c_floor = [r.rate for r in results if r.c_timer_late > 0]
+    if c_floor:
+        print(f'so did the C timer loop at {", ".join(f"{r:g}" for r in c_floor)} Hz: the '
+              'floor is the machine (the hypervisor\'s scheduling), not Python or ROS')
     return 0
 
 
