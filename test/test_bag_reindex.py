@@ -25,7 +25,7 @@ JOINT_STATE = 'sensor_msgs/msg/JointState'
 RATE = 100.0            # Hz, the loop's rate
 FLUSH_PERIOD = 1.0      # s, the recorder's default
 RECORD_SECONDS = 2.5    # s of publishing before the SIGKILL
-IN_FLIGHT = 25          # messages beyond flush_period x rate: received, not yet written (load)
+IN_FLIGHT = 25          # messages beyond flush_period x rate: sent, not yet written (load)
 
 
 def float64_cdr(value: float) -> bytes:
@@ -181,7 +181,7 @@ def record_and_kill(tmp_path: Path, storage: str) -> tuple[Path, dict[str, int]]
             states.publish(JointState(name=['pam_joint'], position=[float(sent)]))
             sent += 1
             time.sleep(max(0.0, start + sent / RATE - time.monotonic()))
-        recorder.send(signal.SIGKILL)
+        recorder.send(signal.SIGKILL)            # while publishing: some of it not flushed
         assert recorder.popen.wait(timeout=10.0) == -signal.SIGKILL
     assert not (bag / 'metadata.yaml').exists()
     return bag, {'/valve_command': sent, '/joint_states': sent}
