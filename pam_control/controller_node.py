@@ -25,11 +25,13 @@ from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
-                                        LabelledPublisher, declare_model, model_from_message)
+                                        LabelledPublisher, declare_model, labelled_values,
+                                        model_from_labelled)
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, SerializedTemplate, Topics,
+                                declare_config, read_joint_state, read_labelled_cdr,
                                 refuse_invalid, run_node)
 
 __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
@@ -157,17 +159,22 @@ class MvcControllerNode(Node):
         self._diagnostic_names = ('error', 'u_unsaturated', 'saturated', 'fallback', 'model_age',
                                   'law', 'holding', *self.counters, 'time_restarts')
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # arx_params, reference and joint_states as CDR bytes, read by ros_common's readers
+        # (hot path: rclpy's Python message costs more than the rest of a callback).
         self.create_subscription(Float64MultiArray, Topics.ARX_PARAMS, self._on_arx_params,
-                                 RELIABLE_QOS)
-        self.create_subscription(JointState, Topics.REFERENCE, self._on_reference, RELIABLE_QOS)
+                                 RELIABLE_QOS, raw=True)
+        self.create_subscription(JointState, Topics.REFERENCE, self._on_reference, RELIABLE_QOS,
+                                 raw=True)
         self.create_subscription(JointTrajectory, Topics.REFERENCE_PREVIEW, self._on_preview,
                                  RELIABLE_QOS)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
-                                 SENSOR_QOS)
+                                 SENSOR_QOS, raw=True)
         self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
             Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS))
-        self._command = Float64()
+        command = SerializedTemplate.sentinels(1)
+        self._command = SerializedTemplate(Float64(data=command[0]), {'data': command},
+                                           stamped=False)
 
     # -- laws and parameters -------------------------------------------------------------------
     @staticmethod
@@ -233,11 +240,17 @@ class MvcControllerNode(Node):
             self._said.add(key)
             self.get_logger().warning(text)
 
-    def _on_arx_params(self, message: Float64MultiArray) -> None:
-        key = (message.layout.dim[0].label if message.layout.dim else '', tuple(message.data))
+    def _on_arx_params(self, data: bytes) -> None:
+        try:
+            label, values = read_labelled_cdr(data)
+        except ValueError as err:
+            self.counters['rejected_models'] += 1
+            self.get_logger().warning(f'rejected arx_params: {err}', throttle_duration_sec=5.0)
+            return
+        key = (label or '', values)
         if key != self._estimate_key:     # unchanged estimates (dead zone) need no rebuild
             try:
-                model = model_from_message(message, self._template)
+                model = model_from_labelled(labelled_values(label, values), self._template)
             except (ModelError, ValueError) as err:
                 self.counters['rejected_models'] += 1
                 self.get_logger().warning(f'rejected arx_params: {err}',
@@ -260,7 +273,13 @@ class MvcControllerNode(Node):
             self._stale = False
             self.get_logger().info('arx_params arrive again')
 
-    def _on_reference(self, message: JointState) -> None:
+    def _on_reference(self, data: bytes) -> None:
+        try:
+            message = read_joint_state(data)
+        except ValueError as err:
+            self.counters['dropped_messages'] += 1
+            self.get_logger().warning(f'dropped reference: {err}', throttle_duration_sec=5.0)
+            return
         sample, reason = self._reference_order.accept(message)
         if sample is None:
             self.counters['dropped_messages'] += 1
@@ -312,7 +331,13 @@ class MvcControllerNode(Node):
             self.counters['preview_extended'] += 1
         return reference
 
-    def _on_joint_state(self, message: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
+        try:
+            message = read_joint_state(data)
+        except ValueError as err:
+            self._joint.dropped += 1
+            self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
+            return
         sample, reason = self._joint.accept(message)
         if sample is None:
             self.get_logger().warning(f'dropped joint_states: {reason}',
@@ -346,8 +371,7 @@ class MvcControllerNode(Node):
             self.counters['law_errors'] += 1
             voltage = VALVE_CENTRE
         voltage = min(max(float(voltage), VALVE_MIN), VALVE_MAX)
-        self._command.data = voltage
-        self._command_pub.publish(self._command)
+        self._command_pub.publish(self._command.fill(data=voltage))
         commands, self._commands = self._commands, self._commands + 1
         if commands % self._diagnostics_decimation == 0 and self._diagnostics_pub.subscribed:
             self._publish_diagnostics(sample.position, reference, voltage, holding, computed,

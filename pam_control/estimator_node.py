@@ -29,12 +29,14 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiA
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateData, SerializedTemplate,
+                                Topics, declare_config, read_float64, read_joint_state,
                                 refuse_invalid, run_node)
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
            'LabelledPublisher',
-           'read_labelled_array', 'model_to_message', 'model_from_message', 'RESTART_JUMP',
+           'read_labelled_array', 'labelled_values', 'model_to_message', 'model_from_message',
+           'model_from_labelled', 'RESTART_JUMP',
            'RESTART_SAMPLES', 'JointSample',
            'JointStateFilter', 'main']
 
@@ -97,23 +99,29 @@ def labelled_array(names: Sequence[str], values: Sequence[float]) -> Float64Mult
 
 
 class LabelledPublisher:
-    """Publishes labelled arrays on one topic, reusing its message and layout (hot path)."""
+    """
+    Publishes labelled arrays on one topic (hot path).
+
+    The message of a label set is serialised once (:class:`SerializedTemplate`): each publish
+    writes the values into its bytes, the same message :func:`labelled_array` builds.
+    """
 
     def __init__(self, publisher: Any) -> None:
         self._publisher = publisher
-        self._message = Float64MultiArray()
-        self._names: tuple[str, ...] = ()
+        self._template: SerializedTemplate | None = None
+        self._names: tuple[str, ...] | None = None
 
     def publish(self, names: Sequence[str], values: Sequence[float]) -> None:
         """Publish ``values`` labelled ``names`` (same length)."""
         names = tuple(names)
         if names != self._names:
-            if len(names) != len(values):
-                raise ModelError(f'{len(names)} labels for {len(values)} values')
-            self._message.layout = _layout(names)
+            sentinels = SerializedTemplate.sentinels(len(names))
+            self._template = SerializedTemplate(labelled_array(names, sentinels),
+                                                {'data': sentinels}, stamped=False)
             self._names = names
-        self._message.data = array.array('d', values)
-        self._publisher.publish(self._message)
+        if len(values) != len(names):
+            raise ModelError(f'{len(names)} labels for {len(values)} values')
+        self._publisher.publish(self._template.fill(data=values))
 
     @property
     def subscribed(self) -> bool:
@@ -122,11 +130,21 @@ class LabelledPublisher:
 
 
 def read_labelled_array(message: Float64MultiArray) -> dict[str, float]:
-    """Return the name → value mapping of a labelled array(:class:`ModelError` if bad)."""
-    if not message.layout.dim:
+    """Return the name → value mapping of a labelled array (:class:`ModelError` if bad)."""
+    return labelled_values(message.layout.dim[0].label if message.layout.dim else None,
+                           message.data)
+
+
+def labelled_values(label: str | None, values: Sequence[float]) -> dict[str, float]:
+    """
+    Return the name → value mapping of ``layout.dim[0].label`` and ``data``.
+
+    ``label`` None: the array had no ``layout.dim`` (:class:`ModelError`, as for bad labels).
+    """
+    if label is None:
         raise ModelError('labelled array has no layout.dim[0].label')
-    names = [name.strip() for name in message.layout.dim[0].label.split(',')]
-    data = list(message.data)
+    names = [name.strip() for name in label.split(',')]
+    data = list(values)
     if len(names) != len(data) or len(set(names)) != len(names):
         raise ModelError(f'labels {names} do not match {len(data)} values')
     return dict(zip(names, data))
@@ -145,7 +163,11 @@ def model_from_message(message: Float64MultiArray, template: ArxModel) -> ArxMod
     The orders ``na``, ``nb`` and the presence of ``c`` come from the labels; a label set that is
     not ``a1..a_na, b1..b_nb[, c]`` in that order, or a non-finite value, raises ModelError.
     """
-    values = read_labelled_array(message)
+    return model_from_labelled(read_labelled_array(message), template)
+
+
+def model_from_labelled(values: dict[str, float], template: ArxModel) -> ArxModel:
+    """Rebuild a model from the name → value mapping of ``arx_params`` (see above)."""
     names = list(values)
     na = sum(1 for name in names if name.startswith('a'))
     nb = sum(1 for name in names if name.startswith('b'))
@@ -183,7 +205,12 @@ class JointSample:
 
 
 class JointStateFilter:
-    """Accepts well-formed ``JointState`` samples of one joint in time order, counts the rest."""
+    """
+    Accepts well-formed ``JointState`` samples of one joint in time order, counts the rest.
+
+    It reads :class:`~pam_sim.ros_common.JointStateData`: the fields of a serialised message
+    (``read_joint_state``, raw subscriptions) or of a message (``JointStateData.from_message``).
+    """
 
     def __init__(self, joint_name: str) -> None:
         self.joint_name = joint_name
@@ -192,7 +219,7 @@ class JointStateFilter:
         self.restarts = 0
         self._new_run: list[float] = []     # stamps of a possible new run, oldest first [s]
 
-    def accept(self, message: JointState) -> tuple[JointSample | None, str]:
+    def accept(self, message: JointStateData) -> tuple[JointSample | None, str]:
         """
         Return the sample, or None and the reason it was dropped (counted in ``dropped``).
 
@@ -206,7 +233,7 @@ class JointStateFilter:
             self.last_time = sample.time
         return sample, reason
 
-    def read(self, message: JointState) -> tuple[JointSample | None, str]:
+    def read(self, message: JointStateData) -> tuple[JointSample | None, str]:
         """
         Return the sample, or None and why it is malformed: no time-order check, nothing counted.
 
@@ -224,10 +251,10 @@ class JointStateFilter:
             return None, f'non-finite position {position!r}'
         if not math.isfinite(velocity):
             velocity = 0.0
-        time = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        time = message.sec + message.nanosec * 1e-9
         return JointSample(time, position, velocity), ''
 
-    def _parse(self, message: JointState) -> tuple[JointSample | None, str]:
+    def _parse(self, message: JointStateData) -> tuple[JointSample | None, str]:
         sample, reason = self.read(message)
         if sample is None:
             return None, reason
@@ -319,10 +346,11 @@ class MrlsEstimatorNode(Node):
         self.sample_gaps = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # valve_applied first: when both are ready in one wait, the older voltage is taken first.
+        # Both as CDR bytes, read by ros_common's readers (a Python message costs more).
         self.create_subscription(Float64, Topics.VALVE_APPLIED, self._on_valve_applied,
-                                 RELIABLE_QOS)
+                                 RELIABLE_QOS, raw=True)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
-                                 SENSOR_QOS)
+                                 SENSOR_QOS, raw=True)
         self._params_pub = LabelledPublisher(self.create_publisher(
             Float64MultiArray, Topics.ARX_PARAMS, RELIABLE_QOS))
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
@@ -358,8 +386,13 @@ class MrlsEstimatorNode(Node):
                 self._diagnostics_decimation = parameter.value
         return result
 
-    def _on_valve_applied(self, message: Float64) -> None:
-        voltage = float(message.data)
+    def _on_valve_applied(self, data: bytes) -> None:
+        try:
+            voltage = read_float64(data)
+        except ValueError as err:
+            self.dropped_inputs += 1
+            self.get_logger().warning(f'dropped valve_applied: {err}', throttle_duration_sec=5.0)
+            return
         if not math.isfinite(voltage):
             self.dropped_inputs += 1
             self.get_logger().warning(f'dropped non-finite valve_applied {voltage!r}',
@@ -382,7 +415,13 @@ class MrlsEstimatorNode(Node):
             return
         self._voltages_since_sample += 1
 
-    def _on_joint_state(self, message: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
+        try:
+            message = read_joint_state(data)
+        except ValueError as err:
+            self._joint.dropped += 1
+            self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
+            return
         sample, reason = self._joint.accept(message)
         if sample is None:
             self.get_logger().warning(f'dropped joint_states: {reason}',

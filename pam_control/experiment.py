@@ -183,7 +183,7 @@ class _Logger:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, Float64MultiArray
 
-        from pam_sim.ros_common import RELIABLE_QOS, Topics
+        from pam_sim.ros_common import RELIABLE_QOS, Topics, read_float64, read_joint_state
 
         self.node = node
         self.samples = samples
@@ -198,16 +198,21 @@ class _Logger:
         self.parameter_names: list[str] = []
         self.fallbacks: list[float] = []
         self.estimator: dict[str, float] = {}
-        # Labelled arrays are kept as CDR bytes during the run and decoded afterwards: building
-        # a Float64MultiArray in Python costs more than the rest of a logger callback.
+        # Labelled arrays are kept as CDR bytes during the run and decoded afterwards.
         self._raw: dict[str, list[bytes]] = {Topics.ARX_PARAMS: [],
                                              Topics.CONTROLLER_DIAGNOSTICS: [],
                                              Topics.ESTIMATOR_DIAGNOSTICS: []}
-        node.create_subscription(JointState, Topics.JOINT_STATES, self._on_state, RELIABLE_QOS)
+        # Every topic as CDR bytes (a Python message costs more than the rest of a callback);
+        # the loop's own nodes publish them, in a domain of the run's own.
+        self._read_state = read_joint_state
+        node.create_subscription(JointState, Topics.JOINT_STATES, self._on_state, RELIABLE_QOS,
+                                 raw=True)
         node.create_subscription(Float64, Topics.VALVE_APPLIED,
-                                 lambda m: self.voltages.append(m.data), RELIABLE_QOS)
+                                 lambda data: self.voltages.append(read_float64(data)),
+                                 RELIABLE_QOS, raw=True)
         node.create_subscription(Float64, Topics.LOAD_TORQUE,
-                                 lambda m: self.loads.append(m.data), RELIABLE_QOS)
+                                 lambda data: self.loads.append(read_float64(data)),
+                                 RELIABLE_QOS, raw=True)
         for topic, store in self._raw.items():
             node.create_subscription(Float64MultiArray, topic, store.append, RELIABLE_QOS,
                                      raw=True)
@@ -233,11 +238,11 @@ class _Logger:
         names = message.layout.dim[0].label.split(',') if message.layout.dim else []
         return names, list(message.data)
 
-    def _on_state(self, message: Any) -> None:
+    def _on_state(self, data: bytes) -> None:
         if len(self.times) >= self.samples:
             return
-        stamp = message.header.stamp
-        self.times.append((stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e9)
+        message = self._read_state(data)
+        self.times.append((message.sec * 1_000_000_000 + message.nanosec) / 1e9)
         self.angles.append(message.position[0] if message.position else math.nan)
         if self.progress is not None and len(self.times) % self.progress_every == 1 and \
                 len(self.times) > 1:

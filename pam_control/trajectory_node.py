@@ -20,7 +20,7 @@ from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, Trajectory
                                     check_config, make_trajectory)
 from pam_sim.parameters import ConfigError, spec
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, SerializedTemplate, Topics,
-                                declare_config, run_node)
+                                declare_config, read_joint_state, run_node)
 
 __all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']
 
@@ -43,11 +43,6 @@ class GeneratorConfig:
     preview_decimation: int = field(default=1, metadata=spec(
         'periods', 'publish the preview every n-th period (1: every Ts); a consumer indexing '
         'it by time sees the same reference while H - n + 1 covers its horizon', 1, 1000))
-
-
-def _sentinels(count: int, group: int) -> list[float]:
-    """``count`` distinct doubles no trajectory produces, marking the slots of a template."""
-    return [1e300 * (1.0 + (group * 4096 + i) / 65536.0) for i in range(count)]
 
 
 class TrajectoryGeneratorNode(Node):
@@ -81,7 +76,8 @@ class TrajectoryGeneratorNode(Node):
         # rewritten (hot path: converting the 51-point preview from Python costs ~145 µs).
         ts_ns = round(self.generator.sample_time * 1e9)
         points = self.generator.preview_horizon + 1
-        positions, velocities = _sentinels(points, 0), _sentinels(points, 1)
+        positions = SerializedTemplate.sentinels(points, 0)
+        velocities = SerializedTemplate.sentinels(points, 1)
         reference = JointState(name=[self.generator.joint_name], position=positions[:1],
                                velocity=velocities[:1])
         reference.header.frame_id = self.generator.frame_id
@@ -96,8 +92,10 @@ class TrajectoryGeneratorNode(Node):
         self._preview = SerializedTemplate(
             preview, {'position': positions, 'velocity': velocities})
         self._ts_ns = ts_ns
-        self._preview_offsets = np.arange(self.generator.preview_horizon + 1)
-        self._reference_offset = np.arange(1)
+        # The trajectory is sampled in blocks covering a preview and the references until the
+        # next one: each value is the same function of its own time, computed once.
+        self._block_offsets = np.arange(max(points, self.generator.preview_decimation))
+        self._block: tuple[int, np.ndarray, np.ndarray] | None = None
         self._last_sample: int | None = None
         self._timer = self.create_timer(self.generator.sample_time, self._on_timer)
         self._open_loop_io()
@@ -116,6 +114,7 @@ class TrajectoryGeneratorNode(Node):
     def _build(self) -> None:
         self.trajectory = make_trajectory(self._shape)
         self.excitation = PrbsExcitation(self._shape)
+        self._block = None
 
     def _open_loop_io(self) -> None:
         # Only in prbs mode: a valve_command publisher is what a lockstep joint_sim waits for,
@@ -123,8 +122,11 @@ class TrajectoryGeneratorNode(Node):
         if self._shape.mode != 'prbs' or self.valve_publisher is not None:
             return
         self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
+        command = SerializedTemplate.sentinels(1)
+        self._command = SerializedTemplate(Float64(data=command[0]), {'data': command},
+                                           stamped=False)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
-                                 SENSOR_QOS)
+                                 SENSOR_QOS, raw=True)
 
     def _on_timer(self) -> None:
         # Publish once for every sample k = round(now / Ts) since the last call, in order: a
@@ -143,22 +145,32 @@ class TrajectoryGeneratorNode(Node):
         """Publish the reference at ``t0 = stamp_ns`` and, on every n-th sample, its preview."""
         sample = round(stamp_ns / self._ts_ns)
         with_preview = sample % self.generator.preview_decimation == 0
-        offsets = self._preview_offsets if with_preview else self._reference_offset
-        # t_i = (k + i)·Ts from integer nanoseconds: each preview time is exactly the stamp of
-        # its sample, so a step on the grid lands on the same sample in preview and reference.
-        times = (sample + offsets) * self._ts_ns / 1e9
-        positions, velocities = self.trajectory.sample(times)
+        block = self._block
+        if with_preview or block is None or not 0 <= sample - block[0] < len(block[1]):
+            # t_i = (k + i)·Ts from integer nanoseconds: each preview time is exactly the stamp
+            # of its sample, so a step on the grid lands on the same sample in preview and
+            # reference.
+            times = (sample + self._block_offsets) * self._ts_ns / 1e9
+            block = self._block = (sample, *self.trajectory.sample(times))
+        start, positions, velocities = block
+        i = sample - start
         self.reference_publisher.publish(self._reference.fill(
-            stamp_ns, position=positions[:1], velocity=velocities[:1]))
+            stamp_ns, position=positions[i], velocity=velocities[i]))
         if with_preview:
+            points = self.generator.preview_horizon + 1
             self.preview_publisher.publish(self._preview.fill(
-                stamp_ns, position=positions, velocity=velocities))
+                stamp_ns, position=positions[:points], velocity=velocities[:points]))
 
-    def _on_joint_state(self, message: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
         if self._shape.mode != 'prbs':
             return
-        t = (message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec) / 1e9
-        self.valve_publisher.publish(Float64(data=float(self.excitation.voltage(t))))
+        try:
+            message = read_joint_state(data)
+        except ValueError as err:
+            self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
+            return
+        t = (message.sec * 1_000_000_000 + message.nanosec) / 1e9
+        self.valve_publisher.publish(self._command.fill(data=float(self.excitation.voltage(t))))
 
     def _replaced(self, parameters: list[Parameter]) -> TrajectoryConfig:
         names = {f.name for f in dataclasses.fields(TrajectoryConfig)}

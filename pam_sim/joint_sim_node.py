@@ -9,7 +9,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Union
 
-from builtin_interfaces.msg import Time as TimeMsg
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -23,8 +22,8 @@ from pam_sim.arx_plant import ArxPlant, ArxPlantParams
 from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, spec, validate
 from pam_sim.plant import Measurement, PamJointParams, PamJointPlant
-from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_config, refuse_invalid, run_node,
-                                spin_events)
+from pam_sim.ros_common import (RELIABLE_QOS, SerializedTemplate, Topics, declare_config,
+                                read_float64, refuse_invalid, run_node, spin_events)
 
 __all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
 
@@ -197,24 +196,24 @@ class JointSimNode(Node):
         self._load_pub = self.create_publisher(Float64, Topics.LOAD_TORQUE, RELIABLE_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, RELIABLE_QOS) \
             if self._publish_clock else None
+        # valve_command as CDR bytes, read by ros_common's reader (cheaper than a message)
         self._command_sub = self.create_subscription(
-            Float64, Topics.VALVE_COMMAND, self._on_command, RELIABLE_QOS)
+            Float64, Topics.VALVE_COMMAND, self._on_command, RELIABLE_QOS, raw=True)
 
-        # Messages reused every step (hot path): one stamp shared by every header and /clock,
-        # the state's arrays overwritten in place.
-        self._stamp_message = TimeMsg()
-        self._clock_message = ClockMsg(clock=self._stamp_message)
-        self._state = JointState(name=[settings.joint_name], position=[0.0], velocity=[0.0],
-                                 effort=[0.0])
-        self._state.header.frame_id = settings.frame_id
-        self._agonist = FluidPressure(variance=0.0)
-        self._agonist.header.frame_id = settings.frame_id
-        self._antagonist = FluidPressure(variance=0.0)
-        self._antagonist.header.frame_id = settings.frame_id
-        for message in (self._state, self._agonist, self._antagonist):
-            message.header.stamp = self._stamp_message
-        self._applied_message = Float64()
-        self._load_message = Float64()
+        # Every message serialised once (hot path): each publish writes the stamp and values
+        # into the bytes (SerializedTemplate), the message an ordinary publish would send.
+        slots = SerializedTemplate.sentinels(3)
+        state = JointState(name=[settings.joint_name], position=slots[:1], velocity=slots[1:2],
+                           effort=slots[2:])
+        state.header.frame_id = settings.frame_id
+        self._state_template = SerializedTemplate(
+            state, {'position': slots[:1], 'velocity': slots[1:2], 'effort': slots[2:]})
+        self._clock_template = SerializedTemplate(ClockMsg(), {})
+        pressure = FluidPressure(fluid_pressure=slots[0], variance=0.0)
+        pressure.header.frame_id = settings.frame_id
+        self._pressure_template = SerializedTemplate(pressure, {'pressure': slots[:1]})
+        self._float64_template = SerializedTemplate(Float64(data=slots[0]),
+                                                    {'data': slots[:1]}, stamped=False)
 
         low, self._safe_voltage, high = self._config.valve_limits()
         self._valve_range = (low, high)
@@ -436,9 +435,14 @@ class JointSimNode(Node):
             f'{self._safe_voltage} V (closed centre)', throttle_duration_sec=1.0)
         return True
 
-    def _on_command(self, message: Float64) -> None:
+    def _on_command(self, data: bytes) -> None:
         self.counters['commands'] += 1
-        value = message.data
+        try:
+            value = read_float64(data)
+        except ValueError as error:
+            value = math.nan            # counted and ignored as a non-finite command
+            self.get_logger().warning(f'unreadable valve_command: {error}',
+                                      throttle_duration_sec=1.0)
         if not math.isfinite(value):
             self.counters['nonfinite'] += 1
             self.get_logger().warning(
@@ -466,34 +470,25 @@ class JointSimNode(Node):
 
     # -- messages --------------------------------------------------------------------------
     def _publish_applied(self) -> None:
-        self._applied_message.data = float(self.applied_voltage)
-        self._applied_pub.publish(self._applied_message)
+        self._applied_pub.publish(self._float64_template.fill(data=float(self.applied_voltage)))
 
     def _publish_state(self) -> None:
         m = self.measurement
         nanoseconds = self._stamp_ns()
-        self._stamp_message.sec = nanoseconds // 1_000_000_000
-        self._stamp_message.nanosec = nanoseconds % 1_000_000_000
         if self._clock_pub is not None:
-            self._clock_pub.publish(self._clock_message)
-        state = self._state
-        state.position[0] = m.position
-        state.velocity[0] = m.velocity
-        state.effort[0] = m.effort
-        self._state_pub.publish(state)
+            self._clock_pub.publish(self._clock_template.fill(nanoseconds))
+        self._state_pub.publish(self._state_template.fill(
+            nanoseconds, position=m.position, velocity=m.velocity, effort=m.effort))
         if self.counters['steps'] % self._config.settings.auxiliary_decimation:
             return
         # Ground truth nobody reads is not published: a publish costs ~15 us even unread, and a
         # subscriber that appears (a recorder) gets every sample from then on.
-        for message, publisher, value in ((self._agonist, self._agonist_pub, m.pressure_agonist),
-                                          (self._antagonist, self._antagonist_pub,
-                                           m.pressure_antagonist)):
+        for publisher, value in ((self._agonist_pub, m.pressure_agonist),
+                                 (self._antagonist_pub, m.pressure_antagonist)):
             if publisher.get_subscription_count():
-                message.fluid_pressure = float(value)
-                publisher.publish(message)
+                publisher.publish(self._pressure_template.fill(nanoseconds, pressure=float(value)))
         if self._load_pub.get_subscription_count():
-            self._load_message.data = float(m.load_torque)
-            self._load_pub.publish(self._load_message)
+            self._load_pub.publish(self._float64_template.fill(data=float(m.load_torque)))
 
     def destroy_node(self) -> None:
         """Log the counters, then destroy the node."""

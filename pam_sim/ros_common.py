@@ -7,13 +7,14 @@ This is the only ROS-facing helper module; the algorithms never import it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gc
 import inspect
 import os
 import struct
 import sys
 import tempfile
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -27,11 +28,15 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
 
 from pam_sim.parameters import check_value
 
 __all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_config',
-           'refuse_invalid', 'run_node', 'spin_events', 'Topics']
+           'refuse_invalid', 'run_node', 'spin_events', 'Topics', 'SerializedTemplate',
+           'CdrReader', 'read_message', 'read_float64', 'read_joint_state', 'read_labelled_cdr',
+           'JointStateData']
 
 
 class Topics:
@@ -183,34 +188,51 @@ def spin_events(node: Node, until: Future | None = None) -> None:
         executor.shutdown()
 
 
-def _cdr_length(data: bytes, message_type: type) -> int:
-    """Bytes of the CDR message at the start of ``data`` (4 of encapsulation + the payload)."""
+@functools.lru_cache(maxsize=1)
+def _typestore() -> Any:
     from rosbags.typesys import Stores, get_typestore
 
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _cdr_length(data: bytes, message_type: type) -> int:
+    """Bytes of the CDR message at the start of ``data`` (4 of encapsulation + the payload)."""
     package = message_type.__module__.split('.')[0]
-    store = get_typestore(Stores.ROS2_JAZZY)
+    store = _typestore()
     definition = store.get_msgdef(f'{package}/msg/{message_type.__name__}')
     _, end = definition.deserialize_cdr_le(data[4:], 0, definition.cls, store)
     return 4 + end
 
 
+#: Encapsulation header of little-endian plain CDR, what Fast DDS sends on this machine.
+CDR_LE = b'\x00\x01'
+_DOUBLE = struct.Struct('<d')
+_STAMP = struct.Struct('<iI')
+
+
 class SerializedTemplate:
     """
-    A stamped message serialised once; its stamp and chosen float64 values rewritten in place.
+    A message serialised once; its stamp and chosen float64 values rewritten in place.
 
     rclpy converts a message from Python to C on every ``publish``: for a ``JointTrajectory``
-    of 51 points that is ~145 µs, while publishing the same CDR bytes costs ~3 µs. Build the
-    message with a distinct *sentinel* value in every float64 slot to be rewritten; each slot
-    is found by its sentinel's bytes in the serialised template. :meth:`fill` writes new
-    values and the stamp and returns the bytes ``Publisher.publish`` takes.
+    of 51 points that is ~145 µs, while publishing the same CDR bytes costs ~3 µs (~3 µs saved
+    on a ``JointState``, ~2 µs on a ``Float64``). Build the message with a distinct *sentinel*
+    value (:meth:`sentinels`) in every float64 slot to be rewritten; each slot is found by its
+    sentinel's bytes in the serialised template. :meth:`fill` writes new values (and the
+    stamp) and returns the bytes ``Publisher.publish`` takes; a subscriber decodes exactly the
+    message an ordinary publish of the same values sends.
 
     Parameters
     ----------
     message
-        The template, a message whose first field is a ``std_msgs/Header``.
+        The template. With ``stamped``, its first field is a ``std_msgs/Header`` or a
+        ``builtin_interfaces/Time`` (``rosgraph_msgs/Clock``): the stamp is the payload's
+        first 8 bytes.
     slots : mapping of str to sequence of float
         Name of a group of slots → the sentinels placed in the message for it, in the order
         :meth:`fill` takes the values.
+    stamped : bool
+        Whether :meth:`fill` writes a stamp (False for messages without one, ``Float64``).
 
     Raises
     ------
@@ -219,7 +241,8 @@ class SerializedTemplate:
 
     """
 
-    def __init__(self, message: Any, slots: dict[str, list[float]]) -> None:
+    def __init__(self, message: Any, slots: dict[str, Sequence[float]],
+                 stamped: bool = True) -> None:
         from rclpy.serialization import serialize_message
 
         data = serialize_message(message)
@@ -228,29 +251,204 @@ class SerializedTemplate:
         # bytes: keep what rosbags' reader of the type consumes, what a publisher sends.
         self.data = bytearray(data[:_cdr_length(data, type(message))])
         # encapsulation header: 0x00 0x01 = CDR little endian; payload (and alignment) from 4
-        if self.data[:2] != b'\x00\x01':
+        if self.data[:2] != CDR_LE:
             raise ValueError('serialised message is not little-endian CDR')
+        self.stamped = stamped
         self._doubles = np.frombuffer(self.data, dtype='<f8', offset=4,
                                       count=(len(self.data) - 4) // 8)
         raw = bytes(self.data)
         self._index: dict[str, np.ndarray] = {}
+        self._single: dict[str, int] = {}      # groups of one slot: its byte offset
         for name, sentinels in slots.items():
             offsets = []
             for value in sentinels:
-                pattern = struct.pack('<d', value)
+                pattern = _DOUBLE.pack(value)
                 offset = raw.find(pattern)
                 if offset < 0 or raw.find(pattern, offset + 1) >= 0 or (offset - 4) % 8:
                     raise ValueError(f'{name}: sentinel {value!r} not found exactly once')
-                offsets.append((offset - 4) // 8)
-            self._index[name] = np.array(offsets)
+                offsets.append(offset)
+            if len(offsets) == 1:
+                self._single[name] = offsets[0]
+            else:
+                self._index[name] = (np.array(offsets, dtype=int) - 4) // 8
 
-    def fill(self, stamp_ns: int, **values: Any) -> bytes:
-        """Write the header stamp [ns] and each group's values; return the bytes to publish."""
-        struct.pack_into('<iI', self.data, 4, stamp_ns // 1_000_000_000,
-                         stamp_ns % 1_000_000_000)
+    @staticmethod
+    def sentinels(count: int, group: int = 0) -> list[float]:
+        """``count`` distinct doubles no signal takes (~1e300), group ``group`` of a template."""
+        return [1e300 * (1.0 + (group * 4096 + i) / 65536.0) for i in range(count)]
+
+    def fill(self, stamp_ns: int | None = None, **values: Any) -> bytes:
+        """
+        Write the stamp [ns] and each group's values; return the bytes to publish.
+
+        A group takes a sequence of its length; a group of one slot also takes a float.
+        """
+        if self.stamped:
+            _STAMP.pack_into(self.data, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
         for name, group in values.items():
-            self._doubles[self._index[name]] = group
+            offset = self._single.get(name)
+            if offset is None:
+                self._doubles[self._index[name]] = group
+            else:
+                if not isinstance(group, (float, int)):
+                    (group,) = group
+                _DOUBLE.pack_into(self.data, offset, group)
         return bytes(self.data)
+
+
+class CdrReader:
+    """
+    Reads a little-endian CDR message field by field (what rclpy's C conversion would build).
+
+    A ``raw=True`` subscription hands the callback the bytes; reading the few fields a node
+    needs costs a fraction of the Python message rclpy builds otherwise (~10 µs for a
+    ``JointState``). Alignment counts from the payload, after the 4 encapsulation bytes; an
+    empty sequence has no alignment padding (as Fast CDR writes it).
+
+    Raises
+    ------
+    ValueError
+        Not little-endian plain CDR (call :func:`read_message` for any encoding).
+    struct.error, UnicodeDecodeError
+        Bytes that end early or a string that is not UTF-8.
+
+    """
+
+    __slots__ = ('data', 'offset')
+
+    def __init__(self, data: bytes) -> None:
+        if data[:2] != CDR_LE:
+            raise ValueError('not little-endian CDR')
+        self.data = data
+        self.offset = 4
+
+    def _align(self, size: int) -> None:
+        self.offset += -(self.offset - 4) % size
+
+    def stamp(self) -> tuple[int, int]:
+        """Return a ``builtin_interfaces/Time``: ``(sec, nanosec)``."""
+        self._align(4)
+        value = _STAMP.unpack_from(self.data, self.offset)
+        self.offset += 8
+        return value
+
+    def uint32(self) -> int:
+        """Return a uint32."""
+        self._align(4)
+        (value,) = struct.unpack_from('<I', self.data, self.offset)
+        self.offset += 4
+        return value
+
+    def float64(self) -> float:
+        """Return a float64."""
+        self._align(8)
+        (value,) = _DOUBLE.unpack_from(self.data, self.offset)
+        self.offset += 8
+        return value
+
+    def string(self) -> str:
+        """Read a string, whose length counts the terminating NUL."""
+        length = self.uint32()
+        start, self.offset = self.offset, self.offset + length
+        if self.offset > len(self.data):
+            raise struct.error('string beyond the end of the message')
+        return self.data[start:start + max(length - 1, 0)].decode()
+
+    def strings(self) -> list[str]:
+        """Return a sequence of strings."""
+        return [self.string() for _ in range(self.uint32())]
+
+    def float64s(self) -> tuple[float, ...]:
+        """Return a sequence of float64."""
+        count = self.uint32()
+        if not count:
+            return ()
+        self._align(8)
+        values = struct.unpack_from(f'<{count}d', self.data, self.offset)
+        self.offset += 8 * count
+        return values
+
+
+def read_message(data: bytes, message_type: type, fast: Callable[[CdrReader], Any],
+                 convert: Callable[[Any], Any]) -> Any:
+    """
+    Read the serialised ``message_type`` in ``data`` with ``fast``, else rclpy's deserialiser.
+
+    ``fast`` reads little-endian CDR with a :class:`CdrReader`; bytes it cannot read (another
+    encoding, or malformed) go to ``rclpy.serialization.deserialize_message`` and ``convert``
+    turns that message into what ``fast`` returns. ValueError when neither can read them.
+    """
+    try:
+        return fast(CdrReader(data))
+    except (ValueError, struct.error, UnicodeDecodeError):
+        pass
+    from rclpy.serialization import deserialize_message
+
+    try:
+        message = deserialize_message(data, message_type)
+    except Exception as error:  # noqa: BLE001 - rclpy raises RMWError, TypeError, ...
+        raise ValueError(f'unreadable {message_type.__name__} ({len(data)} bytes): '
+                         f'{error}') from None
+    return convert(message)
+
+
+def read_float64(data: bytes) -> float:
+    """Return the value of a serialised ``std_msgs/Float64`` (ValueError if unreadable)."""
+    return read_message(data, Float64, CdrReader.float64, lambda message: message.data)
+
+
+class JointStateData(NamedTuple):
+    """The fields of a ``sensor_msgs/JointState`` the nodes read (stamp as in its header)."""
+
+    sec: int
+    nanosec: int
+    name: list[str]
+    position: Sequence[float]
+    velocity: Sequence[float]
+    effort: Sequence[float]
+
+    @classmethod
+    def from_message(cls, message: JointState) -> JointStateData:
+        """Take the fields of a ``JointState`` message."""
+        stamp = message.header.stamp
+        return cls(stamp.sec, stamp.nanosec, list(message.name), message.position,
+                   message.velocity, message.effort)
+
+
+def _joint_state_fields(reader: CdrReader) -> JointStateData:
+    sec, nanosec = reader.stamp()
+    reader.string()                     # frame_id
+    return JointStateData(sec, nanosec, reader.strings(), reader.float64s(), reader.float64s(),
+                          reader.float64s())
+
+
+def read_joint_state(data: bytes) -> JointStateData:
+    """Return the fields of a serialised ``sensor_msgs/JointState`` (ValueError if unreadable)."""
+    return read_message(data, JointState, _joint_state_fields, JointStateData.from_message)
+
+
+def _labelled_fields(reader: CdrReader) -> tuple[str | None, tuple[float, ...]]:
+    dimensions = reader.uint32()
+    label = None
+    for index in range(dimensions):
+        text = reader.string()
+        reader.uint32(), reader.uint32()          # size, stride
+        if index == 0:
+            label = text
+    reader.uint32()                               # data_offset
+    return label, reader.float64s()
+
+
+def read_labelled_cdr(data: bytes) -> tuple[str | None, tuple[float, ...]]:
+    """
+    Return ``layout.dim[0].label`` (None without a dim) and ``data`` of a ``Float64MultiArray``.
+
+    ValueError if the bytes are unreadable.
+    """
+    return read_message(
+        data, Float64MultiArray, _labelled_fields,
+        lambda message: (message.layout.dim[0].label if message.layout.dim else None,
+                         tuple(message.data)))
 
 
 #: Highest SCHED_FIFO priority a node may ask for: leaves 99 to the kernel's own threads.
