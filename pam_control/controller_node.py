@@ -30,9 +30,9 @@ from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, SerializedTemplate, Topics,
-                                declare_config, read_joint_state, read_labelled_cdr,
-                                refuse_invalid, run_node)
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateReader, SerializedTemplate,
+                                Topics, declare_config, read_labelled_cdr, refuse_invalid,
+                                run_node)
 
 __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
 
@@ -146,6 +146,7 @@ class MvcControllerNode(Node):
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
         # reference stamps in time order too (a new run after RESTART_SAMPLES back in a row)
         self._reference_order = JointStateFilter(self._joint.joint_name)
+        self._read_state, self._read_reference = JointStateReader(), JointStateReader()
         self._estimate: ArxModel | None = None
         # joint_states time [s] when the last arx_params arrived (None: before any sample)
         self._estimate_time: float | None = None
@@ -171,7 +172,8 @@ class MvcControllerNode(Node):
                                  SENSOR_QOS, raw=True)
         self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
-            Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS))
+            Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS),
+            self._diagnostic_names)
         command = SerializedTemplate.sentinels(1)
         self._command = SerializedTemplate(Float64(data=command[0]), {'data': command},
                                            stamped=False)
@@ -275,7 +277,7 @@ class MvcControllerNode(Node):
 
     def _on_reference(self, data: bytes) -> None:
         try:
-            message = read_joint_state(data)
+            message = self._read_reference(data)
         except ValueError as err:
             self.counters['dropped_messages'] += 1
             self.get_logger().warning(f'dropped reference: {err}', throttle_duration_sec=5.0)
@@ -333,7 +335,7 @@ class MvcControllerNode(Node):
 
     def _on_joint_state(self, data: bytes) -> None:
         try:
-            message = read_joint_state(data)
+            message = self._read_state(data)
         except ValueError as err:
             self._joint.dropped += 1
             self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)

@@ -18,7 +18,7 @@ import dataclasses
 import functools
 import math
 import sys
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -29,8 +29,8 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiA
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateData, SerializedTemplate,
-                                Topics, declare_config, read_float64, read_joint_state,
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateData, JointStateReader,
+                                SerializedTemplate, Topics, declare_config, read_float64,
                                 refuse_invalid, run_node)
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
@@ -103,22 +103,28 @@ class LabelledPublisher:
     Publishes labelled arrays on one topic (hot path).
 
     The message of a label set is serialised once (:class:`SerializedTemplate`): each publish
-    writes the values into its bytes, the same message :func:`labelled_array` builds.
+    writes the values into its bytes, the same message :func:`labelled_array` builds. Give the
+    ``names`` known at start so that is done then, not on the first publish.
     """
 
-    def __init__(self, publisher: Any) -> None:
+    def __init__(self, publisher: Any, names: Sequence[str] | None = None) -> None:
         self._publisher = publisher
         self._template: SerializedTemplate | None = None
         self._names: tuple[str, ...] | None = None
+        if names is not None:
+            self._prepare(tuple(names))
+
+    def _prepare(self, names: tuple[str, ...]) -> None:
+        sentinels = SerializedTemplate.sentinels(len(names))
+        self._template = SerializedTemplate(labelled_array(names, sentinels),
+                                            {'data': sentinels}, stamped=False)
+        self._names = names
 
     def publish(self, names: Sequence[str], values: Sequence[float]) -> None:
         """Publish ``values`` labelled ``names`` (same length)."""
         names = tuple(names)
         if names != self._names:
-            sentinels = SerializedTemplate.sentinels(len(names))
-            self._template = SerializedTemplate(labelled_array(names, sentinels),
-                                                {'data': sentinels}, stamped=False)
-            self._names = names
+            self._prepare(names)
         if len(values) != len(names):
             raise ModelError(f'{len(names)} labels for {len(values)} values')
         self._publisher.publish(self._template.fill(data=values))
@@ -188,14 +194,14 @@ RESTART_JUMP = 1.0
 RESTART_SAMPLES = 3
 
 
-@dataclasses.dataclass(frozen=True)
-class JointSample:
+class JointSample(NamedTuple):
     """
     One accepted joint state: time [s], angle [rad], angular velocity [rad/s].
 
     ``restarted``: the first accepted sample of a new run (stamps went back by more than
     :data:`RESTART_JUMP`, :data:`RESTART_SAMPLES` times in a row); the history of the previous
-    run no longer applies.
+    run no longer applies. (A named tuple: built on every sample, a frozen dataclass costs
+    several times more.)
     """
 
     time: float
@@ -209,7 +215,7 @@ class JointStateFilter:
     Accepts well-formed ``JointState`` samples of one joint in time order, counts the rest.
 
     It reads :class:`~pam_sim.ros_common.JointStateData`: the fields of a serialised message
-    (``read_joint_state``, raw subscriptions) or of a message (``JointStateData.from_message``).
+    (``JointStateReader``, raw subscriptions) or of a message (``JointStateData.from_message``).
     """
 
     def __init__(self, joint_name: str) -> None:
@@ -239,9 +245,10 @@ class JointStateFilter:
 
         For messages taken one at a time, such as set-points.
         """
-        if self.joint_name not in message.name:
-            return None, f'no joint {self.joint_name!r} in {list(message.name)}'
-        index = list(message.name).index(self.joint_name)
+        names = message.name
+        if self.joint_name not in names:
+            return None, f'no joint {self.joint_name!r} in {list(names)}'
+        index = names.index(self.joint_name)
         if index >= len(message.position):
             return None, f'joint state without a position for {self.joint_name!r}'
         position = float(message.position[index])
@@ -267,7 +274,7 @@ class JointStateFilter:
                 return None, (f'stamp {time:.6f} s is {self.last_time - time:.3f} s before the '
                               'last one (an old message, or a new run if more follow)')
             self._new_run = []
-            return dataclasses.replace(sample, restarted=True), (
+            return sample._replace(restarted=True), (
                 f'joint_states time went back from {self.last_time:.3f} s to {time:.3f} s: '
                 'a new run, history restarted')
         if time <= self.last_time:
@@ -331,6 +338,7 @@ class MrlsEstimatorNode(Node):
         self._estimator = MrlsEstimator(model, self._config)
         self._parameter_names = model.parameter_names(self._config.estimate_offset)
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
+        self._read_state = JointStateReader()
         self._last_voltage: float | None = None
         self._voltages_since_sample = 0
         self._pending: float | None = None      # y(k) whose voltage has not arrived yet [rad]
@@ -352,7 +360,7 @@ class MrlsEstimatorNode(Node):
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS, raw=True)
         self._params_pub = LabelledPublisher(self.create_publisher(
-            Float64MultiArray, Topics.ARX_PARAMS, RELIABLE_QOS))
+            Float64MultiArray, Topics.ARX_PARAMS, RELIABLE_QOS), self._parameter_names)
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
             Float64MultiArray, Topics.ESTIMATOR_DIAGNOSTICS, RELIABLE_QOS))
 
@@ -417,7 +425,7 @@ class MrlsEstimatorNode(Node):
 
     def _on_joint_state(self, data: bytes) -> None:
         try:
-            message = read_joint_state(data)
+            message = self._read_state(data)
         except ValueError as err:
             self._joint.dropped += 1
             self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)

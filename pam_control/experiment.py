@@ -183,7 +183,7 @@ class _Logger:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, Float64MultiArray
 
-        from pam_sim.ros_common import RELIABLE_QOS, Topics, read_float64, read_joint_state
+        from pam_sim.ros_common import JointStateReader, RELIABLE_QOS, Topics, read_float64
 
         self.node = node
         self.samples = samples
@@ -204,7 +204,7 @@ class _Logger:
                                              Topics.ESTIMATOR_DIAGNOSTICS: []}
         # Every topic as CDR bytes (a Python message costs more than the rest of a callback);
         # the loop's own nodes publish them, in a domain of the run's own.
-        self._read_state = read_joint_state
+        self._read_state = JointStateReader()
         node.create_subscription(JointState, Topics.JOINT_STATES, self._on_state, RELIABLE_QOS,
                                  raw=True)
         node.create_subscription(Float64, Topics.VALVE_APPLIED,

@@ -19,8 +19,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
                                     check_config, make_trajectory)
 from pam_sim.parameters import ConfigError, spec
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, SerializedTemplate, Topics,
-                                declare_config, read_joint_state, run_node)
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateReader, SerializedTemplate,
+                                Topics, declare_config, run_node)
 
 __all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']
 
@@ -125,6 +125,7 @@ class TrajectoryGeneratorNode(Node):
         command = SerializedTemplate.sentinels(1)
         self._command = SerializedTemplate(Float64(data=command[0]), {'data': command},
                                            stamped=False)
+        self._read_state = JointStateReader()
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS, raw=True)
 
@@ -165,7 +166,7 @@ class TrajectoryGeneratorNode(Node):
         if self._shape.mode != 'prbs':
             return
         try:
-            message = read_joint_state(data)
+            message = self._read_state(data)
         except ValueError as err:
             self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
             return

@@ -36,7 +36,7 @@ from pam_sim.parameters import check_value
 __all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_config',
            'refuse_invalid', 'run_node', 'spin_events', 'Topics', 'SerializedTemplate',
            'CdrReader', 'read_message', 'read_float64', 'read_joint_state', 'read_labelled_cdr',
-           'JointStateData']
+           'JointStateData', 'JointStateReader']
 
 
 class Topics:
@@ -207,6 +207,7 @@ def _cdr_length(data: bytes, message_type: type) -> int:
 #: Encapsulation header of little-endian plain CDR, what Fast DDS sends on this machine.
 CDR_LE = b'\x00\x01'
 _DOUBLE = struct.Struct('<d')
+_UINT32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 
 
@@ -322,37 +323,35 @@ class CdrReader:
         self.data = data
         self.offset = 4
 
-    def _align(self, size: int) -> None:
-        self.offset += -(self.offset - 4) % size
+    # Alignment counts from the payload at byte 4: to 4 bytes ``(o + 3) & ~3`` as from 0,
+    # to 8 bytes ``o + ((4 - o) & 7)``.
 
     def stamp(self) -> tuple[int, int]:
         """Return a ``builtin_interfaces/Time``: ``(sec, nanosec)``."""
-        self._align(4)
-        value = _STAMP.unpack_from(self.data, self.offset)
-        self.offset += 8
-        return value
+        offset = (self.offset + 3) & ~3
+        self.offset = offset + 8
+        return _STAMP.unpack_from(self.data, offset)
 
     def uint32(self) -> int:
         """Return a uint32."""
-        self._align(4)
-        (value,) = struct.unpack_from('<I', self.data, self.offset)
-        self.offset += 4
-        return value
+        offset = (self.offset + 3) & ~3
+        self.offset = offset + 4
+        return _UINT32.unpack_from(self.data, offset)[0]
 
     def float64(self) -> float:
         """Return a float64."""
-        self._align(8)
-        (value,) = _DOUBLE.unpack_from(self.data, self.offset)
-        self.offset += 8
-        return value
+        offset = self.offset + ((4 - self.offset) & 7)
+        self.offset = offset + 8
+        return _DOUBLE.unpack_from(self.data, offset)[0]
 
     def string(self) -> str:
         """Read a string, whose length counts the terminating NUL."""
         length = self.uint32()
-        start, self.offset = self.offset, self.offset + length
+        start = self.offset
+        self.offset = start + length
         if self.offset > len(self.data):
             raise struct.error('string beyond the end of the message')
-        return self.data[start:start + max(length - 1, 0)].decode()
+        return self.data[start:start + length - 1].decode() if length else ''
 
     def strings(self) -> list[str]:
         """Return a sequence of strings."""
@@ -363,10 +362,14 @@ class CdrReader:
         count = self.uint32()
         if not count:
             return ()
-        self._align(8)
-        values = struct.unpack_from(f'<{count}d', self.data, self.offset)
-        self.offset += 8 * count
-        return values
+        offset = self.offset + ((4 - self.offset) & 7)
+        self.offset = offset + 8 * count
+        return _doubles(count).unpack_from(self.data, offset)
+
+
+@functools.lru_cache(maxsize=64)
+def _doubles(count: int) -> struct.Struct:
+    return struct.Struct(f'<{count}d')
 
 
 def read_message(data: bytes, message_type: type, fast: Callable[[CdrReader], Any],
@@ -402,7 +405,7 @@ class JointStateData(NamedTuple):
 
     sec: int
     nanosec: int
-    name: list[str]
+    name: tuple[str, ...]
     position: Sequence[float]
     velocity: Sequence[float]
     effort: Sequence[float]
@@ -411,20 +414,84 @@ class JointStateData(NamedTuple):
     def from_message(cls, message: JointState) -> JointStateData:
         """Take the fields of a ``JointState`` message."""
         stamp = message.header.stamp
-        return cls(stamp.sec, stamp.nanosec, list(message.name), message.position,
+        return cls(stamp.sec, stamp.nanosec, tuple(message.name), message.position,
                    message.velocity, message.effort)
 
 
 def _joint_state_fields(reader: CdrReader) -> JointStateData:
     sec, nanosec = reader.stamp()
     reader.string()                     # frame_id
-    return JointStateData(sec, nanosec, reader.strings(), reader.float64s(), reader.float64s(),
-                          reader.float64s())
+    return JointStateData(sec, nanosec, tuple(reader.strings()), reader.float64s(),
+                          reader.float64s(), reader.float64s())
 
 
 def read_joint_state(data: bytes) -> JointStateData:
     """Return the fields of a serialised ``sensor_msgs/JointState`` (ValueError if unreadable)."""
     return read_message(data, JointState, _joint_state_fields, JointStateData.from_message)
+
+
+@functools.lru_cache(maxsize=32)
+def _arrays_struct(start: int, counts: tuple[int, ...]) -> struct.Struct:
+    """Unpack the float64 sequences of ``counts`` serialised from byte ``start``, counts first."""
+    layout, offset = '<', start
+    for count in counts:
+        pad = -offset & 3
+        layout += f'{pad}xI'
+        offset += pad + 4
+        if count:
+            pad = (4 - offset) & 7
+            layout += f'{pad}x{count}d'
+            offset += pad + 8 * count
+    return struct.Struct(layout)
+
+
+class JointStateReader:
+    """
+    Reads serialised ``sensor_msgs/JointState`` messages as :func:`read_joint_state` does.
+
+    One publisher sends the same frame id, names and array lengths every time: when the bytes
+    from the stamp to the arrays equal those of the previous message, a single unpack prepared
+    for that layout reads the arrays (their lengths checked), ~1 µs instead of ~3 µs. Keep one
+    reader per subscription.
+    """
+
+    def __init__(self) -> None:
+        self._length = -1                  # bytes of the message whose layout is kept
+        self._head = b''                   # its bytes 12.. (frame id, names) up to the arrays
+        self._names: tuple[str, ...] = ()
+        self._arrays: struct.Struct | None = None
+        self._counts: tuple[int, int, int] = (0, 0, 0)
+
+    def __call__(self, data: bytes) -> JointStateData:
+        """Return the fields of ``data`` (ValueError if unreadable)."""
+        if len(data) == self._length and data.startswith(self._head, 12) and \
+                data[:2] == CDR_LE:
+            values = self._arrays.unpack_from(data, 12 + len(self._head))
+            positions, velocities, _ = self._counts
+            velocity_at = positions + 1
+            effort_at = velocity_at + velocities + 1
+            if (values[0], values[velocity_at], values[effort_at]) == self._counts:
+                sec, nanosec = _STAMP.unpack_from(data, 4)
+                return JointStateData(sec, nanosec, self._names, values[1:velocity_at],
+                                      values[velocity_at + 1:effort_at], values[effort_at + 1:])
+        return self._read_anew(data)
+
+    def _read_anew(self, data: bytes) -> JointStateData:
+        self._length = -1
+        try:
+            reader = CdrReader(data)
+            sec, nanosec = reader.stamp()
+            reader.string()                # frame_id
+            names = tuple(reader.strings())
+            start = reader.offset
+            arrays = reader.float64s(), reader.float64s(), reader.float64s()
+        except (ValueError, struct.error, UnicodeDecodeError):
+            return read_joint_state(data)  # rclpy's deserialiser reads it, or ValueError
+        if reader.offset == len(data):     # exactly one message: keep its layout
+            counts = tuple(len(array) for array in arrays)
+            self._length, self._head, self._names = len(data), data[12:start], names
+            self._arrays, self._counts = _arrays_struct(start, counts), counts
+        return JointStateData(sec, nanosec, names, *arrays)
 
 
 def _labelled_fields(reader: CdrReader) -> tuple[str | None, tuple[float, ...]]:

@@ -16,8 +16,8 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_sim.ros_common import (CdrReader, JointStateData, SerializedTemplate, read_float64,
-                                read_joint_state, read_labelled_cdr)
+from pam_sim.ros_common import (CdrReader, JointStateData, JointStateReader, SerializedTemplate,
+                                read_float64, read_joint_state, read_labelled_cdr)
 
 POINTS = 51
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -147,6 +147,29 @@ def test_joint_state_reader_returns_the_fields_of_the_message(message) -> None:
     for got, want in ((fields.position, expected.position), (fields.velocity, expected.velocity),
                       (fields.effort, expected.effort)):
         np.testing.assert_array_equal(np.array(got, dtype=float), np.array(want, dtype=float))
+
+
+def test_joint_state_reader_follows_layout_changes() -> None:
+    """A reader keeping the last layout returns what the plain reader does, message by message."""
+    slots = SerializedTemplate.sentinels(3)
+    template = SerializedTemplate(joint_state(['pam_joint'], slots[:1], slots[1:2], slots[2:],
+                                              0, 'pam_joint_link'),
+                                  {'p': slots[:1], 'v': slots[1:2], 'e': slots[2:]})
+    templated = [template.fill(k * 10**7, p=0.1 * k, v=-k, e=k * k) for k in range(3)]
+    # as long as the templated ones, with other array lengths or another joint name
+    others = [_serialised(message) for message in (
+        joint_state(['pam_joint'], [1.0, 2.0], [], [3.0, 4.0], 5, 'pam_joint_link'),
+        joint_state(['pam_joint'], [], [1.0, 2.0], [3.0, 4.0], 6, 'pam_joint_link'),
+        joint_state(['pam_joinu'], [1.0], [2.0], [3.0], 7, 'pam_joint_link'),
+        *JOINT_STATES)]
+    assert len(others[0]) == len(others[1]) == len(others[2]) == len(templated[0])
+    reader = JointStateReader()
+    sequence = templated + others[:3] + templated + others + templated[::-1]
+    for data in sequence:
+        assert repr(reader(data)) == repr(read_joint_state(data))
+    assert reader(templated[2]).position == (0.2,)
+    with pytest.raises(ValueError, match='unreadable JointState'):
+        reader(templated[0][:-4])
 
 
 def test_float64_and_labelled_readers() -> None:
