@@ -42,14 +42,13 @@ from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, validate
 from pam_sim.plant import PamJointParams
 
-__all__ = ['ScenarioError', 'Scenario', 'LAWS', 'DISTURBANCE_KEYS', 'SCENARIO_DIRS',
+__all__ = ['ScenarioError', 'Scenario', 'LAWS', 'DISTURBANCE_KEYS', 'scenario_dirs',
            'load_scenario', 'find_scenario', 'scenario_names']
 
 LAWS = ('mvc', 'gpc', 'pid')
 DISTURBANCE_KEYS = ('load_times', 'load_torques', 'load_durations', 'load_ramps',
                     'permanent_load', 'change_times', 'change_names', 'change_values')
-SCENARIO_DIRS = (Path(__file__).resolve().parents[1] / 'params' / 'scenarios',
-                 Path(sys.prefix) / 'share' / 'pam_manipulator' / 'params' / 'scenarios')
+PACKAGE = 'pam_manipulator'
 _SECTIONS = ('name', 'description', 'figure', 'duration', 'seed', 'law', 'trajectory',
              'disturbance', 'plant', 'estimator', 'controller', 'metrics')
 
@@ -214,12 +213,36 @@ def load_scenario(path: Path | str) -> Scenario:
     return scenario
 
 
+def scenario_dirs() -> list[Path]:
+    """
+    Where the shipped scenarios are, first match wins.
+
+    The source tree (an editable or virtual-environment install), then the package's share
+    directory from the ament index (a colcon install, as ``ros2 run`` finds it), then
+    ``sys.prefix/share`` (a plain ``pip install``).
+    """
+    directories = [Path(__file__).resolve().parents[1] / 'params' / 'scenarios']
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,
+                                                 get_package_share_directory)
+    except ImportError:
+        pass
+    else:
+        try:
+            directories.append(Path(get_package_share_directory(PACKAGE)) / 'params'
+                               / 'scenarios')
+        except (PackageNotFoundError, OSError):    # not in the index, or no index at all
+            pass
+    directories.append(Path(sys.prefix) / 'share' / PACKAGE / 'params' / 'scenarios')
+    return directories
+
+
 def find_scenario(name_or_path: str) -> Scenario:
     """Load a scenario by file path, or by name from the package's ``params/scenarios``."""
     candidate = Path(name_or_path)
     if candidate.suffix in ('.yaml', '.yml') or candidate.exists():
         return load_scenario(candidate)
-    for directory in SCENARIO_DIRS:
+    for directory in scenario_dirs():
         path = directory / f'{name_or_path}.yaml'
         if path.exists():
             return load_scenario(path)
@@ -229,7 +252,7 @@ def find_scenario(name_or_path: str) -> Scenario:
 
 def scenario_names() -> list[str]:
     """Names of the scenario files shipped with the package."""
-    for directory in SCENARIO_DIRS:
+    for directory in scenario_dirs():
         if directory.is_dir():
             return sorted(p.stem for p in directory.glob('*.yaml'))
     return []

@@ -97,3 +97,16 @@ def test_installed_joint_sim_runs_as_ros2_run_finds_it(install, ros_subprocess_e
                          cwd=install.parent, capture_output=True, text=True, timeout=60,
                          stdin=subprocess.DEVNULL)
     assert bad.returncode == 2 and 'pam.inertia' in bad.stderr
+
+
+def test_installed_package_finds_its_scenarios_in_its_share_directory(install):
+    env = _installed_env(install, {})
+    lookup = subprocess.run(
+        [sys.executable, '-c', 'from pam_control.scenario import find_scenario, scenario_names; '
+         'print(find_scenario("ladder").path); print(len(scenario_names()))'],
+        env=env, cwd=install.parent, capture_output=True, text=True, timeout=60)
+    assert lookup.returncode == 0, lookup.stderr
+    path, count = lookup.stdout.split()
+    share = install / 'share' / PACKAGE / 'params' / 'scenarios'
+    assert Path(path) == share / 'ladder.yaml'
+    assert int(count) == len(list(share.glob('*.yaml'))) > 0
