@@ -74,7 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description='Record a PRBS experiment, identify the joint '
                      '(LS, GA, MGA), run the paper\'s scenarios with each control law and '
                      'write a Markdown report.')
-    parser.add_argument('--output', type=Path, required=True, metavar='DIR')
+    parser.add_argument('--output', type=Path, required=True, metavar='DIR',
+                        help='folder for the bags, models, metrics, figures and report.md '
+                        '(created if missing; the files of an earlier run in it are replaced)')
     parser.add_argument('--quick', action='store_true',
                         help='a short version (two scenarios, two laws, short PRBS runs)')
     parser.add_argument('--scenarios', help='comma-separated scenario names '

@@ -11,7 +11,7 @@ unit, with the unit in every key.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -247,7 +247,8 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     settling time is the time after the step of the first sample after the last one with
     ``|y - r1| > 0.02 |Δr|``; recovery is the same with the band
     ``max(recovery_band, max |e| over recovery_reference_window before the event)``, so a run
-    that tracks a sine with some error is judged against its own error before the event. A
+    that tracks a sine with some error is judged against its own error before the event; a run
+    that diverged before the end of an event's window has not recovered from it. A
     disturbance leaves a *sustained oscillation* (the loop has lost its stability margin and
     limit-cycles; bounded, so not a divergence) when over the last ``oscillation_window`` of its
     window the RMS error is above ``oscillation_ratio`` times that band, at least half the RMS
@@ -294,6 +295,10 @@ def evaluate(time: Sequence[float], reference: Sequence[float], angle: Sequence[
     for i, (event_time, label) in enumerate(events):
         end = events[i + 1][0] if i + 1 < len(events) else math.inf
         result = _disturbance_metrics(t, e, event_time, label, end, config)
+        if result is not None and divergence_time is not None and divergence_time < end:
+            # A diverged loop does not recover: its band, widened to the error before the
+            # event, would otherwise make a runaway look like a quick recovery.
+            result = replace(result, recovery_time=None)
         if result is not None:
             responses.append(result)
     return TrackingMetrics(

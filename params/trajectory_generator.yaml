@@ -8,7 +8,7 @@ trajectory_generator:
     sample_time: 0.01            # Ts of reference and preview [s]
     preview_horizon: 50          # preview points r(t0 + i Ts), i = 0..H
     preview_decimation: 1        # publish the preview every n-th period (1: every Ts)
-    # (H - n + 1 samples stay covered: n <= 31 covers GPC's N2 = 20; pam_experiment uses 10)
+    # (H - n + 1 samples stay covered: n <= 26 covers GPC's N2 = 25; pam_experiment uses 10)
     mode: ladder                 # ladder | sine | step | waypoints | prbs
     offset: 0.0                  # ladder start, sine centre, step start [rad]
     ladder_step_times: [5.0, 10.0, 15.0]   # the paper's steps (Figure 10) [s]

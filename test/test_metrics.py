@@ -100,6 +100,20 @@ def test_recovery_after_disturbance_and_band_from_prior_error():
     assert never.disturbances[0].recovery_time is None
 
 
+def test_a_run_that_diverged_has_not_recovered_from_its_disturbance():
+    """A runaway before the event widens the band past it: no recovery time for it."""
+    t = np.arange(0, 10, TS)
+    r = np.full_like(t, math.radians(10))
+    runaway = np.where((t > 2.5) & (t < 4.0), 0.8, 0.0)      # rad, beyond the 0.5 rad bound
+    e = runaway + np.where(t >= 4.0, math.radians(3.0) * np.exp(-(t - 4.0) / 0.2), 0.0)
+    result = evaluate(t, r, r + e, np.full_like(t, 5.0), disturbances=[(4.0, 'load on')])
+    assert result.diverged and result.divergence_time < 4.0
+    assert result.disturbances[0].band > 0.5          # the band took in the runaway
+    assert result.disturbances[0].recovery_time is None
+    later = evaluate(t, r, r + e, np.full_like(t, 5.0), disturbances=[(1.0, 'a'), (2.0, 'b')])
+    assert later.disturbances[0].recovery_time is not None    # its window ended before
+
+
 def test_errors_effort_saturation_and_divergence():
     t = np.arange(0, 2, 0.01)
     r = np.zeros_like(t)
