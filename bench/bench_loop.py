@@ -22,7 +22,8 @@ The executor is rclpy's ``EventsExecutor`` wherever the run must be deterministi
 
 Figures: simulated seconds per wall second (real-time factor) and wall milliseconds per 10 ms
 step, and the same per CPU second of this process (robust to other processes' load), the
-median of ``--repeats`` runs.
+median of ``--repeats`` runs; then what ROS adds to the core in the four-node loop (publish,
+take and dispatch of about eight messages a step, and the nodes' own code around the core).
 """
 
 from __future__ import annotations
@@ -106,6 +107,10 @@ def ros_loop(scenario, model, executor: str, full: bool,
     return result.wall_seconds, result.cpu_seconds
 
 
+CORE = 'core (plain Python, no ROS)'
+EVENTS = '4 nodes, EventsExecutor'
+
+
 def main() -> int:
     """Run every case and print its figures."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -123,8 +128,8 @@ def main() -> int:
     model = _identified_model(20.0)
     steps = int(round(args.duration / 0.01))
     cases = {
-        'core (plain Python, no ROS)': lambda: core_loop(scenario, model),
-        '4 nodes, EventsExecutor': lambda: ros_loop(scenario, model, 'events', False),
+        CORE: lambda: core_loop(scenario, model),
+        EVENTS: lambda: ros_loop(scenario, model, 'events', False),
         f'4 nodes, events, decimated {args.decimation}': lambda: ros_loop(
             scenario, model, 'events', False, args.decimation),
         '4 nodes, SingleThreadedExecutor': lambda: ros_loop(scenario, model, 'single', False),
@@ -134,12 +139,18 @@ def main() -> int:
           f'median of {args.repeats}; load average %.2f %.2f %.2f' % os.getloadavg())
     print(f'{"case":40s} {"x real time":>12s} {"ms/step":>9s} {"x (CPU)":>9s} '
           f'{"CPU ms/step":>12s}')
+    medians = {}
     for name, case in cases.items():
         runs = [case() for _ in range(args.repeats)]
         wall = statistics.median(r[0] for r in runs)
         cpu = statistics.median(r[1] for r in runs)
+        medians[name] = wall, cpu
         print(f'{name:40s} {args.duration / wall:12.1f} {1e3 * wall / steps:9.3f} '
               f'{args.duration / cpu:9.1f} {1e3 * cpu / steps:12.3f}', flush=True)
+    (core_wall, core_cpu), (ros_wall, ros_cpu) = (medians[CORE], medians[EVENTS])
+    print(f'ROS share of the four-node step ({EVENTS} - core): '
+          f'{1e3 * (ros_wall - core_wall) / steps:.3f} ms wall, '
+          f'{1e3 * (ros_cpu - core_cpu) / steps:.3f} ms CPU')
     print('x (CPU): simulated time per CPU second of this process, less sensitive to the load '
           'of other processes than wall time')
     print('load average at the end: %.2f %.2f %.2f' % os.getloadavg())

@@ -30,9 +30,9 @@ from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateReader, SerializedTemplate,
-                                Topics, declare_config, read_labelled_cdr, refuse_invalid,
-                                run_node)
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateReader, JointTrajectoryData,
+                                JointTrajectoryReader, SerializedTemplate, Topics,
+                                declare_config, read_labelled_cdr, refuse_invalid, run_node)
 
 __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
 
@@ -51,23 +51,26 @@ class ReferencePreview:
         self.positions = positions
 
     @classmethod
-    def from_trajectory(cls, message: JointTrajectory, joint_name: str) -> ReferencePreview:
-        """Parse ``reference_preview``; raises ValueError naming what is wrong."""
+    def from_data(cls, message: JointTrajectoryData, joint_name: str) -> ReferencePreview:
+        """
+        Parse ``reference_preview`` (its fields: ``JointTrajectoryReader``, ``from_message``).
+
+        Raises ValueError naming what is wrong.
+        """
         if joint_name not in message.joint_names:
             raise ValueError(f'no joint {joint_name!r} in {list(message.joint_names)}')
-        index = list(message.joint_names).index(joint_name)
-        if not message.points:
+        index = message.joint_names.index(joint_name)
+        points = message.positions
+        if not points:
             raise ValueError('preview without points')
-        start = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-        points = message.points
+        start = message.sec + message.nanosec * 1e-9
         try:
-            positions_array = np.fromiter((point.positions[index] for point in points),
+            positions_array = np.fromiter((positions[index] for positions in points),
                                           float, len(points))
         except IndexError:
             raise ValueError('preview point without a position') from None
-        times_array = np.fromiter(
-            (start + offset.sec + offset.nanosec * 1e-9
-             for offset in (point.time_from_start for point in points)), float, len(points))
+        times_array = np.fromiter((start + sec + nanosec * 1e-9 for sec, nanosec in
+                                   message.offsets), float, len(points))
         if not np.all(np.isfinite(positions_array)):
             raise ValueError('non-finite preview position')
         if np.any(np.diff(times_array) <= 0.0):
@@ -147,6 +150,7 @@ class MvcControllerNode(Node):
         # reference stamps in time order too (a new run after RESTART_SAMPLES back in a row)
         self._reference_order = JointStateFilter(self._joint.joint_name)
         self._read_state, self._read_reference = JointStateReader(), JointStateReader()
+        self._read_preview = JointTrajectoryReader()
         self._estimate: ArxModel | None = None
         # joint_states time [s] when the last arx_params arrived (None: before any sample)
         self._estimate_time: float | None = None
@@ -160,14 +164,14 @@ class MvcControllerNode(Node):
         self._diagnostic_names = ('error', 'u_unsaturated', 'saturated', 'fallback', 'model_age',
                                   'law', 'holding', *self.counters, 'time_restarts')
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        # arx_params, reference and joint_states as CDR bytes, read by ros_common's readers
-        # (hot path: rclpy's Python message costs more than the rest of a callback).
+        # Every input as CDR bytes, read by ros_common's readers (hot path: rclpy's Python
+        # message costs more than the rest of a callback, ~0.3 ms for a 51-point preview).
         self.create_subscription(Float64MultiArray, Topics.ARX_PARAMS, self._on_arx_params,
                                  RELIABLE_QOS, raw=True)
         self.create_subscription(JointState, Topics.REFERENCE, self._on_reference, RELIABLE_QOS,
                                  raw=True)
         self.create_subscription(JointTrajectory, Topics.REFERENCE_PREVIEW, self._on_preview,
-                                 RELIABLE_QOS)
+                                 RELIABLE_QOS, raw=True)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS, raw=True)
         self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
@@ -291,9 +295,10 @@ class MvcControllerNode(Node):
             self.get_logger().warning(f'reference: {reason}')
         self._reference = ReferencePreview.constant(sample.time, sample.position)
 
-    def _on_preview(self, message: JointTrajectory) -> None:
+    def _on_preview(self, data: bytes) -> None:
         try:
-            self._preview = ReferencePreview.from_trajectory(message, self._joint.joint_name)
+            self._preview = ReferencePreview.from_data(self._read_preview(data),
+                                                       self._joint.joint_name)
         except ValueError as err:
             self.counters['dropped_messages'] += 1
             self.get_logger().warning(f'dropped reference_preview: {err}',

@@ -323,9 +323,9 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     storage, record_bag : str, bool
         rosbag2 storage plugin and whether to record at all.
     executor : {'events', 'single'}
-        rclpy's ``EventsExecutor`` (fast: ≈ 0.15 ms per step of overhead; runs with one seed
-        were bit-identical in every test) or the ``SingleThreadedExecutor`` (≈ 0.9 ms; its
-        callback order, and so the run, can vary).
+        rclpy's ``EventsExecutor`` (fast: bench_loop ≈ 0.25 ms per step, ≈ 0.17 ms of it ROS
+        beside the algorithms; runs with one seed were bit-identical in every test) or the
+        ``SingleThreadedExecutor`` (≈ 1.1 ms; its callback order, and so the run, can vary).
     wall_timeout : float, optional
         Give up after this many wall-clock seconds [s]; default ``60 + 10 · duration``.
     controller_overrides : mapping, optional
@@ -334,7 +334,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         Extra ``joint_sim`` parameters (e.g. ``{'auxiliary_decimation': 10}``), applied last.
     preview_decimation : int
         The generator publishes its preview every n-th period (it is indexed by time; n = 10
-        with H = 50 covers a horizon of 41 samples and saves ≈ 0.15 ms per step).
+        with H = 50 covers a horizon of 41 samples and saves ≈ 0.1 ms per step).
     log : bool
         Collect the signals and return a :class:`RunResult`; without (benchmarks), only the
         loop runs and its :class:`LoopTiming` is returned.

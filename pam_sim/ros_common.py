@@ -10,6 +10,7 @@ import dataclasses
 import functools
 import gc
 import inspect
+import operator
 import os
 import struct
 import sys
@@ -30,13 +31,15 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
 
 from pam_sim.parameters import check_value
 
 __all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_config',
            'refuse_invalid', 'run_node', 'spin_events', 'Topics', 'SerializedTemplate',
            'CdrReader', 'read_message', 'read_float64', 'read_joint_state', 'read_labelled_cdr',
-           'JointStateData', 'JointStateReader']
+           'JointStateData', 'JointStateReader', 'JointTrajectoryData', 'JointTrajectoryReader',
+           'deserialized']
 
 
 class Topics:
@@ -384,15 +387,18 @@ def read_message(data: bytes, message_type: type, fast: Callable[[CdrReader], An
     try:
         return fast(CdrReader(data))
     except (ValueError, struct.error, UnicodeDecodeError):
-        pass
+        return convert(deserialized(data, message_type))
+
+
+def deserialized(data: bytes, message_type: type) -> Any:
+    """Return rclpy's ``message_type`` message of ``data``; ValueError if it cannot read them."""
     from rclpy.serialization import deserialize_message
 
     try:
-        message = deserialize_message(data, message_type)
+        return deserialize_message(data, message_type)
     except Exception as error:  # noqa: BLE001 - rclpy raises RMWError, TypeError, ...
         raise ValueError(f'unreadable {message_type.__name__} ({len(data)} bytes): '
                          f'{error}') from None
-    return convert(message)
 
 
 def read_float64(data: bytes) -> float:
@@ -492,6 +498,121 @@ class JointStateReader:
             self._length, self._head, self._names = len(data), data[12:start], names
             self._arrays, self._counts = _arrays_struct(start, counts), counts
         return JointStateData(sec, nanosec, names, *arrays)
+
+
+def _items(indices: list[int]) -> Callable[[Sequence[Any]], tuple]:
+    """``operator.itemgetter`` of ``indices`` that returns a tuple for a single index too."""
+    if len(indices) == 1:
+        (index,) = indices
+        return lambda values: (values[index],)
+    return operator.itemgetter(*indices)
+
+
+class JointTrajectoryData(NamedTuple):
+    """The fields of a ``trajectory_msgs/JointTrajectory`` a preview reader needs."""
+
+    sec: int
+    nanosec: int
+    joint_names: tuple[str, ...]
+    positions: list[Sequence[float]]      # of each point
+    offsets: list[tuple[int, int]]        # time_from_start of each point: (sec, nanosec)
+
+    @classmethod
+    def from_message(cls, message: JointTrajectory) -> JointTrajectoryData:
+        """Take the fields of a ``JointTrajectory`` message."""
+        stamp = message.header.stamp
+        return cls(stamp.sec, stamp.nanosec, tuple(message.joint_names),
+                   [point.positions for point in message.points],
+                   [(point.time_from_start.sec, point.time_from_start.nanosec)
+                    for point in message.points])
+
+
+class JointTrajectoryReader:
+    """
+    Reads serialised ``trajectory_msgs/JointTrajectory`` messages (positions and times only).
+
+    As :class:`JointStateReader`: when frame id, joint names, point count and every point's
+    array lengths are those of the previous message (one generator), a single unpack prepared
+    for that layout reads all points (~10 µs for 51 points; rclpy's Python message of them
+    costs ~0.3 ms). Keep one reader per subscription.
+    """
+
+    def __init__(self) -> None:
+        self._length = -1
+        self._head = b''                   # bytes 12.. (frame id, names, point count)
+        self._names: tuple[str, ...] = ()
+        self._points: struct.Struct | None = None
+        self._counts: Callable[[tuple], tuple] | None = None
+        self._expected: tuple[int, ...] = ()
+        self._position_at: list[int] = []  # index of each point's first position
+        self._positions = 0                # positions per point
+        self._seconds: Callable[[tuple], tuple] | None = None
+        self._nanoseconds: Callable[[tuple], tuple] | None = None
+
+    def __call__(self, data: bytes) -> JointTrajectoryData:
+        """Return the fields of ``data`` (ValueError if unreadable)."""
+        if len(data) == self._length and data.startswith(self._head, 12) and \
+                data[:2] == CDR_LE:
+            values = self._points.unpack_from(data, 12 + len(self._head))
+            if self._counts(values) == self._expected:
+                sec, nanosec = _STAMP.unpack_from(data, 4)
+                count = self._positions
+                return JointTrajectoryData(
+                    sec, nanosec, self._names, [values[i:i + count] for i in self._position_at],
+                    list(zip(self._seconds(values), self._nanoseconds(values))))
+        return self._read_anew(data)
+
+    def _read_anew(self, data: bytes) -> JointTrajectoryData:
+        self._length = -1
+        try:
+            reader = CdrReader(data)
+            sec, nanosec = reader.stamp()
+            reader.string()                # frame_id
+            names = tuple(reader.strings())
+            points = reader.uint32()
+            start = reader.offset
+            positions, offsets, counts = [], [], set()
+            for _ in range(points):
+                arrays = reader.float64s(), reader.float64s(), reader.float64s(), \
+                    reader.float64s()
+                positions.append(arrays[0])
+                offsets.append(reader.stamp())      # Duration: int32 sec, uint32 nanosec
+                counts.add(tuple(len(array) for array in arrays))
+        except (ValueError, struct.error, UnicodeDecodeError):
+            return JointTrajectoryData.from_message(deserialized(data, JointTrajectory))
+        if reader.offset == len(data) and len(counts) == 1:   # one layout for every point
+            self._keep(data, start, names, points, counts.pop())
+        return JointTrajectoryData(sec, nanosec, names, positions, offsets)
+
+    def _keep(self, data: bytes, start: int, names: tuple[str, ...], points: int,
+              counts: tuple[int, ...]) -> None:
+        layout, offset, index = '<', start, 0
+        count_at, position_at, seconds_at = [], [], []
+        for _ in range(points):
+            for number, count in enumerate(counts):
+                pad = -offset & 3
+                layout += f'{pad}xI'
+                offset += pad + 4
+                count_at.append(index)
+                index += 1
+                if number == 0:
+                    position_at.append(index)
+                if count:
+                    pad = (4 - offset) & 7
+                    layout += f'{pad}x{count}d'
+                    offset += pad + 8 * count
+                    index += count
+            pad = -offset & 3
+            layout += f'{pad}xiI'
+            offset += pad + 8
+            seconds_at.append(index)
+            index += 2
+        self._length, self._head, self._names = len(data), data[12:start], names
+        self._points = struct.Struct(layout)
+        self._counts, self._expected = _items(count_at), tuple(counts) * points
+        self._position_at, self._positions = position_at, counts[0]
+        self._seconds = _items(seconds_at)
+        self._nanoseconds = _items([i + 1 for i in seconds_at])
 
 
 def _labelled_fields(reader: CdrReader) -> tuple[str | None, tuple[float, ...]]:

@@ -16,8 +16,9 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_sim.ros_common import (CdrReader, JointStateData, JointStateReader, SerializedTemplate,
-                                read_float64, read_joint_state, read_labelled_cdr)
+from pam_sim.ros_common import (CdrReader, JointStateData, JointStateReader, JointTrajectoryData,
+                                JointTrajectoryReader, SerializedTemplate, read_float64,
+                                read_joint_state, read_labelled_cdr)
 
 POINTS = 51
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -170,6 +171,36 @@ def test_joint_state_reader_follows_layout_changes() -> None:
     assert reader(templated[2]).position == (0.2,)
     with pytest.raises(ValueError, match='unreadable JointState'):
         reader(templated[0][:-4])
+
+
+def trajectory(points: int, joints: int = 1, ragged: bool = False, stamp_ns: int = 0):
+    """Make a preview-like trajectory; ``ragged``: its last point without velocities."""
+    message = preview([0.1 * i for i in range(points)], [0.0] * points, stamp_ns)
+    message.joint_names = ['pam_joint', 'elbow', 'wrist'][:joints]
+    for point in message.points:
+        point.positions = [point.positions[0]] * joints
+        point.velocities = [] if ragged and point is message.points[-1] else [0.5] * joints
+    return message
+
+
+def test_joint_trajectory_reader_returns_the_fields_of_the_message() -> None:
+    messages = [trajectory(51, stamp_ns=12_340_000_001), trajectory(1), trajectory(3, 2),
+                trajectory(4, ragged=True), JointTrajectory(),
+                # as long as the first, its points laid out otherwise: velocities as effort
+                trajectory(51, stamp_ns=5)]
+    for point in messages[-1].points:
+        point.velocities, point.effort = [], [0.25]
+    assert len(_serialised(messages[0])) == len(_serialised(messages[-1]))
+    reader = JointTrajectoryReader()
+    for message in messages + messages[::-1] + messages[:1]:
+        data = _serialised(message)
+        fields = reader(data)
+        expected = JointTrajectoryData.from_message(message)
+        assert (fields.sec, fields.nanosec, fields.joint_names, fields.offsets) == (
+            expected.sec, expected.nanosec, expected.joint_names, expected.offsets)
+        assert [tuple(p) for p in fields.positions] == [tuple(p) for p in expected.positions]
+    with pytest.raises(ValueError, match='unreadable JointTrajectory'):
+        reader(_serialised(messages[0])[:-8])
 
 
 def test_float64_and_labelled_readers() -> None:
