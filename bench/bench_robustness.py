@@ -6,8 +6,8 @@ Run: ``source scripts/env.sh && python bench/bench_robustness.py [--seeds 20] [-
 
 The ROS-free core loop (``pam_control.core_loop``: plant.step → MRLS update → law.compute, the
 same loop as ``test/test_closed_loop_core.py``), figures by ``pam_control.metrics`` (the same
-as ``pam_experiment``'s ``metrics.json``). For every seed and plant: a 20 s PRBS run of that
-plant (5 ± 0.2 V, 50 ms bits) and least squares of the integrator-constrained 3rd-order model
+as ``pam_experiment``'s ``metrics.json``). For every seed and plant: a 40 s PRBS run of that
+plant (5 ± 0.2 V, 60 ms bits) and least squares of the integrator-constrained 3rd-order model
 (DESIGN.md), which seeds the estimator; then, with both laws at their defaults, the ladder
 0→10→20→30° (20 s), the sine 20° at 0.5 Hz (20 s), a 1.2 N·m load step at 5 s while holding 10°
 (10 s) and, on the nominal plant, the sine with the inertia doubling at 10 s, adaptive beside the
@@ -335,7 +335,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         '(`pam_control/core_loop.py`), figures by `pam_control/metrics.py`. Both laws at '
         'their defaults:', '',
         f'- GPC: {_defaults(GpcConfig())}', f'- PID: {_defaults(PidConfig())}', '',
-        'Each seed and plant: its own 20 s PRBS run and least-squares integrator model '
+        'Each seed and plant: its own 40 s PRBS run (5 ± 0.2 V, 60 ms bits) and '
+        'least-squares integrator model '
         'seeding the estimator' + (' (varied plants: the nominal plant\'s model)'
                                    if args.nominal_model else '') + '. Worst step of the '
         'ladder 0→10→20→30°; sine 20° at 0.5 Hz over 20 s; 1.2 N·m load step at 5 s while '

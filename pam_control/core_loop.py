@@ -53,18 +53,25 @@ class CoreRun:
 
 
 def identify_integrator_model(params: PamJointParams | None = None, *, seed: int = 0,
-                              prbs_seed: int = 100, duration: float = 20.0) -> ArxModel:
+                              prbs_seed: int = 100, duration: float = 40.0,
+                              amplitude: float = 0.2, bit_time: float = 0.06) -> ArxModel:
     """
     Least squares of the integrator-constrained 3rd-order model on a PRBS run of the plant.
 
-    DESIGN.md's identification: PRBS 5 ± 0.2 V with 50 ms bits for ``duration`` [s], the delay
-    searched in 0..3 (eq. 8's ARX form on Δy, an integrator forced into ``A``).
+    A random binary sequence 5 ± ``amplitude`` [V] in bits of ``bit_time`` [s] for ``duration``
+    [s], the delay searched in 0..3 (eq. 8's ARX form on Δy, an integrator forced into ``A``).
+    The defaults, 0.2 V, 60 ms bits and 40 s, are what ``bench/bench_robustness.py`` measured
+    best over the nominal and the varied plants: DESIGN.md's 50 ms bits over 20 s left the
+    heavy, stiff-friction, 4 bar plant with real poles although its joint rings, so GPC there
+    excited that mode (settling 1.24 s of the 1.2 s allowed); a little more low-frequency
+    excitation and twice the data identify it as a damped complex pair.
     """
     params = params if params is not None else PamJointParams()
     plant = PamJointPlant(params, seed=seed)
     rng = np.random.default_rng(prbs_seed)
     n = int(duration / params.sample_time)
-    u = np.repeat(rng.choice([-0.2, 0.2], n // 5 + 1), 5)[:n]     # 50 ms bits
+    bit = max(1, int(round(bit_time / params.sample_time)))
+    u = np.repeat(rng.choice([-amplitude, amplitude], n // bit + 1), bit)[:n]
     y = np.zeros(n)
     y[0] = plant.reset().position
     for k in range(n - 1):

@@ -6,7 +6,7 @@ Usage::
     pam_demo --output DIR [--quick] [--scenarios a,b,...] [--laws gpc,pid,mvc,mvc_literal]
              [--no-bag]
 
-1. A PRBS run (open loop, 5 ± 0.2 V, 50 ms bits) recorded to a rosbag2, and a second one with
+1. A PRBS run (open loop, 5 ± 0.2 V, 60 ms bits, 40 s) recorded to a rosbag2, and a second one with
    another seed for validation.
 2. Offline identification with LS, the simple GA and the MGA (``pam_identify``, in process): the
    paper's ARX(2,2) (report and model file), and the integrator-constrained 3rd-order model
