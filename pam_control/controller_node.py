@@ -31,8 +31,8 @@ from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateReader, JointTrajectoryData,
-                                JointTrajectoryReader, SerializedTemplate, Topics,
-                                declare_config, read_labelled_cdr, refuse_invalid, run_node)
+                                JointTrajectoryReader, LabelledArrayReader, SerializedTemplate,
+                                Topics, declare_config, refuse_invalid, run_node)
 
 __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
 
@@ -151,6 +151,7 @@ class MvcControllerNode(Node):
         self._reference_order = JointStateFilter(self._joint.joint_name)
         self._read_state, self._read_reference = JointStateReader(), JointStateReader()
         self._read_preview = JointTrajectoryReader()
+        self._read_params = LabelledArrayReader()
         self._estimate: ArxModel | None = None
         # joint_states time [s] when the last arx_params arrived (None: before any sample)
         self._estimate_time: float | None = None
@@ -248,7 +249,7 @@ class MvcControllerNode(Node):
 
     def _on_arx_params(self, data: bytes) -> None:
         try:
-            label, values = read_labelled_cdr(data)
+            label, values = self._read_params(data)
         except ValueError as err:
             self.counters['rejected_models'] += 1
             self.get_logger().warning(f'rejected arx_params: {err}', throttle_duration_sec=5.0)

@@ -39,7 +39,7 @@ __all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_con
            'refuse_invalid', 'run_node', 'spin_events', 'Topics', 'SerializedTemplate',
            'CdrReader', 'read_message', 'read_float64', 'read_joint_state', 'read_labelled_cdr',
            'JointStateData', 'JointStateReader', 'JointTrajectoryData', 'JointTrajectoryReader',
-           'deserialized']
+           'deserialized', 'LabelledArrayReader']
 
 
 class Topics:
@@ -403,6 +403,8 @@ def deserialized(data: bytes, message_type: type) -> Any:
 
 def read_float64(data: bytes) -> float:
     """Return the value of a serialised ``std_msgs/Float64`` (ValueError if unreadable)."""
+    if len(data) >= 12 and data[:2] == CDR_LE:
+        return _DOUBLE.unpack_from(data, 4)[0]
     return read_message(data, Float64, CdrReader.float64, lambda message: message.data)
 
 
@@ -615,7 +617,8 @@ class JointTrajectoryReader:
         self._nanoseconds = _items([i + 1 for i in seconds_at])
 
 
-def _labelled_fields(reader: CdrReader) -> tuple[str | None, tuple[float, ...]]:
+def _labelled_layout(reader: CdrReader) -> str | None:
+    """Read a ``MultiArrayLayout``; return the label of its first dim (None without one)."""
     dimensions = reader.uint32()
     label = None
     for index in range(dimensions):
@@ -624,7 +627,11 @@ def _labelled_fields(reader: CdrReader) -> tuple[str | None, tuple[float, ...]]:
         if index == 0:
             label = text
     reader.uint32()                               # data_offset
-    return label, reader.float64s()
+    return label
+
+
+def _labelled_fields(reader: CdrReader) -> tuple[str | None, tuple[float, ...]]:
+    return _labelled_layout(reader), reader.float64s()
 
 
 def read_labelled_cdr(data: bytes) -> tuple[str | None, tuple[float, ...]]:
@@ -637,6 +644,42 @@ def read_labelled_cdr(data: bytes) -> tuple[str | None, tuple[float, ...]]:
         data, Float64MultiArray, _labelled_fields,
         lambda message: (message.layout.dim[0].label if message.layout.dim else None,
                          tuple(message.data)))
+
+
+class LabelledArrayReader:
+    """
+    Reads serialised labelled ``Float64MultiArray`` messages as :func:`read_labelled_cdr` does.
+
+    As :class:`JointStateReader`: when the layout (labels, sizes) and the data length are
+    those of the previous message, one prepared unpack reads the data. One per subscription.
+    """
+
+    def __init__(self) -> None:
+        self._length = -1
+        self._head = b''                   # bytes 4.. up to the data: layout, data_offset
+        self._label: str | None = None
+        self._data: struct.Struct | None = None
+        self._count = 0
+
+    def __call__(self, data: bytes) -> tuple[str | None, tuple[float, ...]]:
+        """Return ``layout.dim[0].label`` and ``data`` (ValueError if unreadable)."""
+        if len(data) == self._length and data.startswith(self._head, 4) and \
+                data[:2] == CDR_LE:
+            values = self._data.unpack_from(data, 4 + len(self._head))
+            if values[0] == self._count:
+                return self._label, values[1:]
+        self._length = -1
+        try:
+            reader = CdrReader(data)
+            label = _labelled_layout(reader)
+            start = reader.offset
+            values = reader.float64s()
+        except (ValueError, struct.error, UnicodeDecodeError):
+            return read_labelled_cdr(data)  # rclpy's deserialiser reads it, or ValueError
+        if reader.offset == len(data):      # exactly one message: keep its layout
+            self._length, self._head, self._label = len(data), data[4:start], label
+            self._data, self._count = _arrays_struct(start, (len(values),)), len(values)
+        return label, values
 
 
 #: Highest SCHED_FIFO priority a node may ask for: leaves 99 to the kernel's own threads.

@@ -17,8 +17,8 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_sim.ros_common import (CdrReader, JointStateData, JointStateReader, JointTrajectoryData,
-                                JointTrajectoryReader, SerializedTemplate, read_float64,
-                                read_joint_state, read_labelled_cdr)
+                                JointTrajectoryReader, LabelledArrayReader, SerializedTemplate,
+                                read_float64, read_joint_state, read_labelled_cdr)
 
 POINTS = 51
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -216,6 +216,25 @@ def test_float64_and_labelled_readers() -> None:
     assert read_labelled_cdr(serialize_message(two)) == ('a1,b1', (0.5, 0.25))
     assert read_labelled_cdr(serialize_message(Float64MultiArray(data=[1.0]))) == (None, (1.0,))
     assert read_labelled_cdr(serialize_message(Float64MultiArray())) == (None, ())
+
+
+def test_labelled_array_reader_follows_layout_changes() -> None:
+    from pam_control.estimator_node import labelled_array
+
+    slots = SerializedTemplate.sentinels(4)
+    template = SerializedTemplate(labelled_array(['a1', 'a2', 'b1', 'b2'], slots),
+                                  {'data': slots}, stamped=False)
+    templated = [template.fill(data=[-2.0 + k, 0.9, 0.01 * k, 0.02]) for k in range(3)]
+    others = [_serialised(message) for message in (
+        labelled_array(['a1', 'a2', 'b1', 'b3'], [1.0, 2.0, 3.0, 4.0]),     # same length
+        labelled_array(['a1', 'b1'], [1.0, 2.0]), Float64MultiArray(data=[1.0]),
+        Float64MultiArray())]
+    reader = LabelledArrayReader()
+    for data in templated + others + templated + others[::-1] + templated:
+        assert reader(data) == read_labelled_cdr(data)
+    assert reader(templated[1]) == ('a1,a2,b1,b2', (-1.0, 0.9, 0.01, 0.02))
+    with pytest.raises(ValueError, match='unreadable Float64MultiArray'):
+        reader(templated[0][:-4])
 
 
 def test_unreadable_bytes_are_refused_other_encodings_read() -> None:
