@@ -15,6 +15,7 @@ setup(
         ('share/' + PACKAGE_NAME, ['package.xml', 'msg_conventions.md']),
         ('share/' + PACKAGE_NAME + '/params', glob('params/*.yaml') + glob('params/*.xml')),
         ('share/' + PACKAGE_NAME + '/params/scenarios', glob('params/scenarios/*.yaml')),
+        ('share/' + PACKAGE_NAME + '/params/models', glob('params/models/*.yaml')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'rosbags', 'matplotlib'],
     zip_safe=True,

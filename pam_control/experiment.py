@@ -48,7 +48,8 @@ import numpy as np
 
 from pam_control.metrics import TrackingMetrics, evaluate
 from pam_control.plots import RunSeries, plot_comparison, plot_run
-from pam_control.scenario import LAWS, Scenario, ScenarioError, find_scenario
+from pam_control.scenario import (LAWS, Scenario, ScenarioError, find_scenario,
+                                  shipped_model_file)
 from pam_control.trajectory import TrajectoryConfig, make_trajectory
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, load_model, model_to_parameters
@@ -106,6 +107,7 @@ class RunResult:
     wall_seconds: float = 0.0
     cpu_seconds: float = 0.0
     estimator_diagnostics: dict[str, float] = field(default_factory=dict)
+    initial_model: ArxModel | None = None    # None: the nodes' default seed
 
     @property
     def speed(self) -> float:
@@ -122,6 +124,11 @@ class RunResult:
             'wall_seconds': round(self.wall_seconds, 3),
             'real_time_factor': round(self.speed, 2),
             'estimator': self.estimator_diagnostics,
+            'initial_model': None if self.initial_model is None else {
+                'a': list(self.initial_model.a), 'b': list(self.initial_model.b),
+                'delay': self.initial_model.delay,
+                'integrator': self.initial_model.integrator,
+                'sample_time_s': self.initial_model.sample_time},
         })
         return summary
 
@@ -477,6 +484,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     logger.decode()
     result = _result(scenario, law, logger, bag_path, wall)
     result.cpu_seconds = cpu
+    result.initial_model = None if scenario.open_loop else model
     return result
 
 
@@ -586,22 +594,30 @@ def build_parser() -> argparse.ArgumentParser:
         'write metrics.json and plots.')
     parser.add_argument('scenarios', nargs='+', metavar='SCENARIO',
                         help='scenario file or name from params/scenarios')
-    parser.add_argument('--law', choices=EXPERIMENT_LAWS,
-                        help="control law (default: the scenario's); mvc_literal: the paper's "
-                        'MVC with no refusal to cancel a bad zero (mvc.mvc_strict)')
-    parser.add_argument('--compare', metavar='LAWS',
-                        help='comma-separated laws to run on each scenario, e.g. '
-                        'gpc,pid,mvc,mvc_literal')
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument('--law', choices=EXPERIMENT_LAWS,
+                       help="control law (default: the scenario's); mvc_literal: the paper's "
+                       'MVC with no refusal to cancel a bad zero (mvc.mvc_strict)')
+    which.add_argument('--compare', metavar='LAWS',
+                       help='comma-separated laws to run on each scenario, e.g. '
+                       'gpc,pid,mvc,mvc_literal; prints a table')
     parser.add_argument('--model', type=Path, metavar='MODEL.yaml',
-                        help='initial model for estimator and controller (pam_identify --out)')
+                        help='initial model for estimator and controller (pam_identify --out); '
+                        'default: the simulated joint\'s identified model shipped in '
+                        'params/models/sim_joint_gpc.yaml (identify your own joint with '
+                        'pam_identify)')
     parser.add_argument('--fixed-model', action='store_true',
-                        help='run the controller on the fixed --model (adaptive: false)')
+                        help='run the controller on the fixed initial model (adaptive: false)')
     parser.add_argument('--seed', type=int, help="plant noise seed (default: the scenario's)")
     parser.add_argument('--output', type=Path, default=Path('experiment_output'),
                         metavar='DIR', help='output directory (default: experiment_output)')
-    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                        help='rosbag2 storage plugin of the recorded bags (default: mcap)')
     parser.add_argument('--no-bag', action='store_true', help='do not record bags')
-    parser.add_argument('--executor', choices=EXECUTORS, default='events')
+    parser.add_argument('--executor', choices=EXECUTORS, default='events',
+                        help="rclpy executor of the one-process loop: events (rclpy's "
+                        'EventsExecutor, fast and deterministic; default) or single '
+                        '(SingleThreadedExecutor, about 4x slower, callback order may vary)')
     parser.add_argument('--timeout', type=float, metavar='SECONDS',
                         help='wall-clock limit per run (default 60 + 10 x duration)')
     return parser
@@ -641,9 +657,14 @@ def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
             raise ExperimentError(f'--timeout must be > 0 s, got {args.timeout}')
         laws = _laws(args)
         scenarios = [find_scenario(name) for name in args.scenarios]
-        model = load_model(args.model) if args.model else None
+        model_file = args.model or shipped_model_file()
+        if args.model is None and model_file is not None and not all(
+                s.open_loop for s in scenarios):
+            print(f'no --model: starting from the simulated joint\'s model {model_file}',
+                  file=out, flush=True)
+        model = load_model(model_file) if model_file else None
         if args.fixed_model and model is None:
-            raise ExperimentError('--fixed-model needs --model')
+            raise ExperimentError('--fixed-model needs --model (no shipped model found)')
         overrides = {'adaptive': False} if args.fixed_model else {}
         results = []
         for scenario in scenarios:
@@ -671,6 +692,8 @@ def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
         print(f'{PROG}: interrupted', file=sys.stderr)
         return 130
     if len(results) > 1:
+        source = model_file or "the nodes' default seed"
+        print(f'initial model: {source}', file=out)
         print(comparison_table(results), file=out)
     print(f'metrics: {path}', file=out)
     return 0

@@ -42,13 +42,14 @@ from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, validate
 from pam_sim.plant import PamJointParams
 
-__all__ = ['ScenarioError', 'Scenario', 'LAWS', 'DISTURBANCE_KEYS', 'scenario_dirs',
-           'load_scenario', 'find_scenario', 'scenario_names']
+__all__ = ['ScenarioError', 'Scenario', 'LAWS', 'DISTURBANCE_KEYS', 'params_dirs',
+           'shipped_model_file', 'load_scenario', 'find_scenario', 'scenario_names']
 
 LAWS = ('mvc', 'gpc', 'pid')
 DISTURBANCE_KEYS = ('load_times', 'load_torques', 'load_durations', 'load_ramps',
                     'permanent_load', 'change_times', 'change_names', 'change_values')
 PACKAGE = 'pam_manipulator'
+SHIPPED_MODEL = 'sim_joint_gpc.yaml'
 _SECTIONS = ('name', 'description', 'figure', 'duration', 'seed', 'law', 'trajectory',
              'disturbance', 'plant', 'estimator', 'controller', 'metrics')
 
@@ -213,15 +214,15 @@ def load_scenario(path: Path | str) -> Scenario:
     return scenario
 
 
-def scenario_dirs() -> list[Path]:
+def params_dirs(*parts: str) -> list[Path]:
     """
-    Where the shipped scenarios are, first match wins.
+    Where the package's ``params/<parts>`` folder can be, in the order to look.
 
     The source tree (an editable or virtual-environment install), then the package's share
     directory from the ament index (a colcon install, as ``ros2 run`` finds it), then
     ``sys.prefix/share`` (a plain ``pip install``).
     """
-    directories = [Path(__file__).resolve().parents[1] / 'params' / 'scenarios']
+    directories = [Path(__file__).resolve().parents[1] / 'params']
     try:
         from ament_index_python.packages import (PackageNotFoundError,
                                                  get_package_share_directory)
@@ -229,12 +230,17 @@ def scenario_dirs() -> list[Path]:
         pass
     else:
         try:
-            directories.append(Path(get_package_share_directory(PACKAGE)) / 'params'
-                               / 'scenarios')
+            directories.append(Path(get_package_share_directory(PACKAGE)) / 'params')
         except (PackageNotFoundError, OSError):    # not in the index, or no index at all
             pass
-    directories.append(Path(sys.prefix) / 'share' / PACKAGE / 'params' / 'scenarios')
-    return directories
+    directories.append(Path(sys.prefix) / 'share' / PACKAGE / 'params')
+    return [directory.joinpath(*parts) for directory in directories]
+
+
+def shipped_model_file() -> Path | None:
+    """Return the simulated joint's model shipped in ``params/models`` (None: not found)."""
+    return next((path for path in (d / SHIPPED_MODEL for d in params_dirs('models'))
+                 if path.is_file()), None)
 
 
 def find_scenario(name_or_path: str) -> Scenario:
@@ -242,7 +248,7 @@ def find_scenario(name_or_path: str) -> Scenario:
     candidate = Path(name_or_path)
     if candidate.suffix in ('.yaml', '.yml') or candidate.exists():
         return load_scenario(candidate)
-    for directory in scenario_dirs():
+    for directory in params_dirs('scenarios'):
         path = directory / f'{name_or_path}.yaml'
         if path.exists():
             return load_scenario(path)
@@ -252,7 +258,7 @@ def find_scenario(name_or_path: str) -> Scenario:
 
 def scenario_names() -> list[str]:
     """Names of the scenario files shipped with the package."""
-    for directory in scenario_dirs():
+    for directory in params_dirs('scenarios'):
         if directory.is_dir():
             return sorted(p.stem for p in directory.glob('*.yaml'))
     return []

@@ -17,7 +17,8 @@ import pytest
 import yaml
 
 from pam_control.experiment import experiment, run_scenario
-from pam_control.scenario import load_scenario
+from pam_control.scenario import load_scenario, shipped_model_file
+from pam_identify.model_file import load_model
 
 pytestmark = pytest.mark.ros
 
@@ -145,18 +146,25 @@ def test_cli_compare_writes_metrics_and_plots(tmp_path):
     for name in ('pid/run.png', 'gpc/run.png', 'compare.png'):
         assert (tmp_path / 'out' / 'short_step' / name).stat().st_size > 10_000
     assert '| short_step | gpc |' in out.getvalue()
+    # no --model: the simulated joint's shipped model, named, and recorded with the figures
+    shipped = load_model(shipped_model_file())
+    assert shipped.integrator and shipped.na == 3
+    assert f'initial model: {shipped_model_file()}' in out.getvalue()
+    assert laws['gpc']['initial_model']['a'] == list(shipped.a)
+    assert laws['pid']['initial_model']['delay'] == shipped.delay
 
 
 @pytest.mark.parametrize('arguments, message', [
     (['no_such_scenario'], 'no scenario'),
     (['ladder', '--compare', 'pid,lqr'], '--compare'),
     (['ladder', '--model', '/nonexistent/model.yaml'], 'model'),
-    (['ladder', '--fixed-model'], '--fixed-model needs --model'),
     (['ladder', '--law', 'lqr'], 'invalid choice'),
+    (['ladder', '--law', 'gpc', '--compare', 'gpc,pid'], 'not allowed with'),
     (['ladder', '--timeout', '0'], '--timeout'),
 ])
 def test_cli_errors_one_line_exit_2(tmp_path, capsys, arguments, message):
-    with pytest.raises(SystemExit) if 'invalid choice' in message else _nothing():
+    argparse_error = message in ('invalid choice', 'not allowed with')
+    with pytest.raises(SystemExit) if argparse_error else _nothing():
         code = experiment(arguments + ['--output', str(tmp_path / 'out')])
         assert code == 2
     lines = capsys.readouterr().err.strip().splitlines()

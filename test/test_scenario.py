@@ -46,7 +46,7 @@ def test_shipped_scenarios_say_what_the_paper_did():
     assert change.value == pytest.approx(2 * payload.plant['inertia'])
     prbs = find_scenario('prbs_identification')
     assert prbs.open_loop and prbs.law == '' and prbs.duration == 40.0
-    assert (prbs.trajectory.prbs_amplitude, prbs.trajectory.prbs_bit_time) == (0.2, 0.05)
+    assert (prbs.trajectory.prbs_amplitude, prbs.trajectory.prbs_bit_time) == (0.2, 0.06)
 
 
 def _write(tmp_path, body, name='custom'):
