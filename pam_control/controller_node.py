@@ -372,9 +372,12 @@ class MvcControllerNode(Node):
                 self.get_logger().warning(f'{self._law_name} failed ({err}): 5 V',
                                           throttle_duration_sec=5.0)
             if computed and holding:
-                self._say_once('holding-model', f'no usable model yet for {self._law_name} '
-                               '(no model file loaded): holding the valve at 5 V'
-                               + (' until arx_params arrive' if self._adaptive else ''))
+                why = ('no model file loaded' if self._file_model is None
+                       else 'the model is not usable')
+                self._say_once(f'holding-model-{self._law_name}',
+                               f'no usable model yet for {self._law_name} ({why}): holding the '
+                               'valve at 5 V' + (' until arx_params arrive' if self._adaptive
+                                                 else ''))
         if not math.isfinite(voltage):
             self.counters['law_errors'] += 1
             voltage = VALVE_CENTRE

@@ -52,10 +52,13 @@ class TrajectoryGeneratorNode(Node):
     Modes ``ladder``, ``sine``, ``step``, ``waypoints``: a timer on the node clock (simulation
     time under ``use_sim_time``) publishes, for ``t0 = now()``, ``reference`` (JointState with
     ``r(t0)``, ``ṙ(t0)``, stamped ``t0``) and ``reference_preview`` (JointTrajectory stamped
-    ``t0`` with points ``r(t0 + i·Ts)``, i = 0..H). Mode ``prbs``: for every ``joint_states``
-    sample stamped ``t_k`` it publishes ``valve_command = u_prbs(t_k)``, the voltage to hold over
-    ``[t_k, t_k+1)`` — open loop, one command per sample, so a lockstep simulator advances and
-    the run is deterministic for a seed. Shape parameters may be changed at run time; an
+    ``t0`` with points ``r(t0 + i·Ts)``, i = 0..H). The trajectory's time is the simulation
+    time under ``use_sim_time`` (the simulation starts at 0), else the time since the node's
+    first sample: the ladder's first step comes 5 s after the start, not at the Unix epoch.
+    Mode ``prbs``: for every ``joint_states`` sample stamped ``t_k`` it publishes
+    ``valve_command = u_prbs(t_k)``, the voltage to hold over ``[t_k, t_k+1)`` — open loop,
+    one command per sample, so a lockstep simulator advances and the run is deterministic for
+    a seed. Shape parameters may be changed at run time; an
     inconsistent set is refused with a reason.
     """
 
@@ -97,6 +100,8 @@ class TrajectoryGeneratorNode(Node):
         self._block_offsets = np.arange(max(points, self.generator.preview_decimation))
         self._block: tuple[int, np.ndarray, np.ndarray] | None = None
         self._last_sample: int | None = None
+        #: node time [ns] at which the trajectory's t = 0 lies (None: not started yet)
+        self._origin_ns: int | None = 0 if self.get_parameter('use_sim_time').value else None
         self._timer = self.create_timer(self.generator.sample_time, self._on_timer)
         self._open_loop_io()
         self.get_logger().info(
@@ -136,6 +141,8 @@ class TrajectoryGeneratorNode(Node):
         if self._shape.mode == 'prbs':
             return
         sample = round(self.get_clock().now().nanoseconds / self._ts_ns)
+        if self._origin_ns is None:
+            self._origin_ns = sample * self._ts_ns
         last = self._last_sample
         first = sample if last is None or sample < last else max(last + 1, sample - _CATCH_UP)
         for k in range(first, sample + 1):
@@ -151,7 +158,7 @@ class TrajectoryGeneratorNode(Node):
             # t_i = (k + i)·Ts from integer nanoseconds: each preview time is exactly the stamp
             # of its sample, so a step on the grid lands on the same sample in preview and
             # reference.
-            times = (sample + self._block_offsets) * self._ts_ns / 1e9
+            times = ((sample + self._block_offsets) * self._ts_ns - (self._origin_ns or 0)) / 1e9
             block = self._block = (sample, *self.trajectory.sample(times))
         start, positions, velocities = block
         i = sample - start

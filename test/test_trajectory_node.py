@@ -99,6 +99,23 @@ def test_reference_and_preview_on_sim_time(ros_context, spin_nodes, wait_until):
     assert math.degrees(probe.references[-1].position[0]) == pytest.approx(20.0)
 
 
+def test_on_the_system_clock_the_trajectory_starts_at_the_first_sample(
+        ros_context, spin_nodes, wait_until):
+    """Without use_sim_time the ladder's t = 0 is the node's first sample, not the epoch."""
+    generator = TrajectoryGeneratorNode(context=ros_context, parameter_overrides=[
+        Parameter('mode', value='ladder'), Parameter('ladder_step_times', value=[0.2, 0.4])])
+    probe = Probe(ros_context)
+    spin_nodes(generator, probe)
+    assert wait_until(lambda: len(probe.references) >= 60, timeout=10.0)
+    stamps = np.array([_stamp(m) for m in probe.references])
+    positions = np.array([m.position[0] for m in probe.references])
+    assert stamps[0] > 1e9                                  # stamped on the system clock
+    trajectory = make_trajectory(TrajectoryConfig(mode='ladder', ladder_step_times=(0.2, 0.4)))
+    since_start = (np.round(stamps / TS) - round(stamps[0] / TS)) * TS
+    np.testing.assert_allclose(positions, trajectory.position(since_start), atol=1e-12)
+    assert positions[0] == 0.0 and math.degrees(positions[-1]) == pytest.approx(20.0)
+
+
 def test_prbs_mode_one_command_per_sample(ros_context, spin_nodes, wait_until):
     generator = TrajectoryGeneratorNode(context=ros_context, parameter_overrides=[
         Parameter('mode', value='prbs'), Parameter('prbs_seed', value=5)])
