@@ -30,9 +30,10 @@ from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateReader, JointTrajectoryData,
-                                JointTrajectoryReader, LabelledArrayReader, SerializedTemplate,
-                                Topics, declare_config, refuse_invalid, run_node)
+from pam_sim.cdr import (JointStateReader, JointTrajectoryData, JointTrajectoryReader,
+                         LabelledArrayReader, SerializedTemplate)
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config, refuse_invalid,
+                                run_node)
 
 __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
 
@@ -165,7 +166,7 @@ class MvcControllerNode(Node):
         self._diagnostic_names = ('error', 'u_unsaturated', 'saturated', 'fallback', 'model_age',
                                   'law', 'holding', *self.counters, 'time_restarts')
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        # Every input as CDR bytes, read by ros_common's readers (hot path: rclpy's Python
+        # Every input as CDR bytes, read by pam_sim.cdr's readers (hot path: rclpy's Python
         # message costs more than the rest of a callback, ~0.3 ms for a 51-point preview).
         self.create_subscription(Float64MultiArray, Topics.ARX_PARAMS, self._on_arx_params,
                                  RELIABLE_QOS, raw=True)

@@ -29,9 +29,9 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiA
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, JointStateData, JointStateReader,
-                                SerializedTemplate, Topics, declare_config, read_float64,
-                                refuse_invalid, run_node)
+from pam_sim.cdr import JointStateData, JointStateReader, SerializedTemplate, read_float64
+from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config, refuse_invalid,
+                                run_node)
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
            'LabelledPublisher',
@@ -214,7 +214,7 @@ class JointStateFilter:
     """
     Accepts well-formed ``JointState`` samples of one joint in time order, counts the rest.
 
-    It reads :class:`~pam_sim.ros_common.JointStateData`: the fields of a serialised message
+    It reads :class:`~pam_sim.cdr.JointStateData`: the fields of a serialised message
     (``JointStateReader``, raw subscriptions) or of a message (``JointStateData.from_message``).
     """
 
@@ -354,7 +354,7 @@ class MrlsEstimatorNode(Node):
         self.sample_gaps = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # valve_applied first: when both are ready in one wait, the older voltage is taken first.
-        # Both as CDR bytes, read by ros_common's readers (a Python message costs more).
+        # Both as CDR bytes, read by pam_sim.cdr's readers (a Python message costs more).
         self.create_subscription(Float64, Topics.VALVE_APPLIED, self._on_valve_applied,
                                  RELIABLE_QOS, raw=True)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,

@@ -190,7 +190,8 @@ class _Logger:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, Float64MultiArray
 
-        from pam_sim.ros_common import JointStateReader, RELIABLE_QOS, Topics, read_float64
+        from pam_sim.cdr import JointStateReader, read_float64
+        from pam_sim.ros_common import RELIABLE_QOS, Topics
 
         self.node = node
         self.samples = samples

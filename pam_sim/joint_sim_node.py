@@ -22,8 +22,9 @@ from pam_sim.arx_plant import ArxPlant, ArxPlantParams
 from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, spec, validate
 from pam_sim.plant import Measurement, PamJointParams, PamJointPlant
-from pam_sim.ros_common import (RELIABLE_QOS, SerializedTemplate, Topics, declare_config,
-                                read_float64, refuse_invalid, run_node, spin_events)
+from pam_sim.cdr import SerializedTemplate, read_float64
+from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_config, refuse_invalid, run_node,
+                                spin_events)
 
 __all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
 
@@ -196,7 +197,7 @@ class JointSimNode(Node):
         self._load_pub = self.create_publisher(Float64, Topics.LOAD_TORQUE, RELIABLE_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, RELIABLE_QOS) \
             if self._publish_clock else None
-        # valve_command as CDR bytes, read by ros_common's reader (cheaper than a message)
+        # valve_command as CDR bytes, read by pam_sim.cdr's reader (cheaper than a message)
         self._command_sub = self.create_subscription(
             Float64, Topics.VALVE_COMMAND, self._on_command, RELIABLE_QOS, raw=True)
 

@@ -16,9 +16,9 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pam_sim.ros_common import (CdrReader, JointStateData, JointStateReader, JointTrajectoryData,
-                                JointTrajectoryReader, LabelledArrayReader, SerializedTemplate,
-                                read_float64, read_joint_state, read_labelled_cdr)
+from pam_sim.cdr import (CdrReader, JointStateData, JointStateReader, JointTrajectoryData,
+                         JointTrajectoryReader, LabelledArrayReader, SerializedTemplate,
+                         read_float64, read_joint_state, read_labelled_cdr)
 
 POINTS = 51
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
