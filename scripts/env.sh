@@ -28,6 +28,9 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 90) + 10 ))}"
 export ROS_LOG_DIR="${ROS_LOG_DIR:-$(mktemp -d -t pam_roslog.XXXXXX)}"
 export PYTHONUNBUFFERED=1
+# numpy's OpenBLAS threads busy-wait after each call: with the loop's small matrices they only
+# take CPU from the other node processes on a small machine (bench_loop: core CPU > wall time).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 export MPLBACKEND=Agg
 
 # Fast DDS leaves shared-memory segments behind when a process is killed. `fastdds shm clean`
