@@ -4,7 +4,7 @@ Messages as CDR bytes: templates to publish, readers for raw subscriptions (the 
 rclpy converts every message between Python and C on publish and take, which costs more than
 the rest of a lockstep step's node code; publishing pre-serialised bytes and reading the few
 fields a node needs from the bytes a ``raw=True`` subscription hands over avoids both. What a
-subscriber decodes is the message an ordinary publish sends (tests/test_serialized_template.py).
+subscriber decodes is the message an ordinary publish sends (test/test_serialized_template.py).
 """
 
 from __future__ import annotations
@@ -122,14 +122,19 @@ class SerializedTemplate:
         A group takes a sequence of its length; a group of one slot also takes a float.
         """
         if self.stamped:
-            _STAMP.pack_into(self.data, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+            if stamp_ns is None:
+                raise ValueError('a stamped template needs stamp_ns')
+            sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+            _STAMP.pack_into(self.data, 4, sec, nanosec)
         for name, group in values.items():
             offset = self._single.get(name)
             if offset is None:
                 self._doubles[self._index[name]] = group
             else:
-                if not isinstance(group, (float, int)):
-                    (group,) = group
+                if not isinstance(group, float):    # an int, a numpy scalar, one element
+                    if np.ndim(group):
+                        (group,) = group
+                    group = float(group)
                 _DOUBLE.pack_into(self.data, offset, group)
         return bytes(self.data)
 
@@ -214,13 +219,20 @@ def read_message(data: bytes, message_type: type, fast: Callable[[CdrReader], An
     """
     Read the serialised ``message_type`` in ``data`` with ``fast``, else rclpy's deserialiser.
 
-    ``fast`` reads little-endian CDR with a :class:`CdrReader`; bytes it cannot read (another
-    encoding, or malformed) go to ``rclpy.serialization.deserialize_message`` and ``convert``
-    turns that message into what ``fast`` returns. ValueError when neither can read them.
+    ``fast`` reads little-endian CDR with a :class:`CdrReader`; bytes in another encoding go
+    to ``rclpy.serialization.deserialize_message`` and ``convert`` turns that message into
+    what ``fast`` returns. ValueError for bytes that cannot be read; malformed little-endian
+    CDR is not handed on (rclpy's C deserialiser prints an unthrottled line to stderr for each
+    message it refuses: a flood at 100 Hz).
     """
     try:
         return fast(CdrReader(data))
-    except (ValueError, struct.error, UnicodeDecodeError):
+    except (struct.error, UnicodeDecodeError) as err:
+        raise ValueError(f'unreadable {message_type.__name__} ({len(data)} bytes): '
+                         f'{err}') from None
+    except ValueError:
+        if data[:2] == CDR_LE:
+            raise
         return convert(deserialized(data, message_type))
 
 

@@ -237,7 +237,7 @@ def test_labelled_array_reader_follows_layout_changes() -> None:
         reader(templated[0][:-4])
 
 
-def test_unreadable_bytes_are_refused_other_encodings_read() -> None:
+def test_unreadable_bytes_are_refused_other_encodings_read(capfd) -> None:
     from rclpy.serialization import serialize_message
 
     data = serialize_message(JOINT_STATES[3])
@@ -248,6 +248,13 @@ def test_unreadable_bytes_are_refused_other_encodings_read() -> None:
         read_float64(b'\x00\x01\x00\x00\x00')
     # big-endian CDR (another machine's DDS): not the fast path, read by rclpy's deserialiser
     assert read_float64(b'\x00\x00\x00\x00' + struct.pack('>d', 2.5)) == 2.5
+    # malformed little-endian bytes never reach rclpy's C deserialiser, which prints a line to
+    # stderr for every message it refuses (unthrottled: a flood at 100 Hz)
+    capfd.readouterr()
+    for _ in range(20):
+        with pytest.raises(ValueError):
+            read_joint_state(data[:len(data) - 4])
+    assert capfd.readouterr().err == ''
 
 
 def test_unstamped_and_clock_templates() -> None:
@@ -257,11 +264,17 @@ def test_unstamped_and_clock_templates() -> None:
     assert deserialize_message(value.fill(data=[4.0]), Float64) == Float64(data=4.0)
     with pytest.raises(ValueError):
         value.fill(data=[1.0, 2.0])          # one slot, two values
+    for number, expected in ((np.float64(0.5), 0.5), (np.int64(3), 3.0), (np.array(2.0), 2.0),
+                             (np.array([1.5]), 1.5)):
+        assert deserialize_message(value.fill(data=number), Float64).data == expected
     clock = SerializedTemplate(Clock(), {})
     expected = Clock()
     expected.clock.sec, expected.clock.nanosec = 12, 345_000_000
     assert deserialize_message(clock.fill(12_345_000_000), Clock) == expected
     assert CdrReader(clock.fill(7)).stamp() == (0, 7)
+    assert CdrReader(clock.fill(np.int64(3_000_000_001))).stamp() == (3, 1)
+    with pytest.raises(ValueError, match='stamp_ns'):
+        clock.fill()
 
 
 def _templated(kind: str) -> tuple[SerializedTemplate, Any, dict[str, Any], Any]:
