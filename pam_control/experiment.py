@@ -124,11 +124,9 @@ class RunResult:
             'wall_seconds': round(self.wall_seconds, 3),
             'real_time_factor': round(self.speed, 2),
             'estimator': self.estimator_diagnostics,
-            'initial_model': None if self.initial_model is None else {
-                'a': list(self.initial_model.a), 'b': list(self.initial_model.b),
-                'delay': self.initial_model.delay,
-                'integrator': self.initial_model.integrator,
-                'sample_time_s': self.initial_model.sample_time},
+            # the model file's keys: enough to load the same start again
+            'initial_model': (None if self.initial_model is None
+                              else model_to_parameters(self.initial_model)),
         })
         return summary
 

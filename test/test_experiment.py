@@ -18,7 +18,7 @@ import yaml
 
 from pam_control.experiment import experiment, run_scenario
 from pam_control.scenario import load_scenario, shipped_model_file
-from pam_identify.model_file import load_model
+from pam_identify.model_file import load_model, model_from_parameters
 
 pytestmark = pytest.mark.ros
 
@@ -150,8 +150,8 @@ def test_cli_compare_writes_metrics_and_plots(tmp_path):
     shipped = load_model(shipped_model_file())
     assert shipped.integrator and shipped.na == 3
     assert f'initial model: {shipped_model_file()}' in out.getvalue()
-    assert laws['gpc']['initial_model']['a'] == list(shipped.a)
-    assert laws['pid']['initial_model']['delay'] == shipped.delay
+    for summary in laws.values():            # the model file's keys: the same start again
+        assert model_from_parameters(summary['initial_model']) == shipped
 
 
 @pytest.mark.parametrize('arguments, message', [
