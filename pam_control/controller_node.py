@@ -150,7 +150,7 @@ class MvcControllerNode(Node):
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
         # reference stamps in time order too (a new run after RESTART_SAMPLES back in a row)
         self._reference_order = JointStateFilter(self._joint.joint_name)
-        self._read_state, self._read_reference = JointStateReader(), JointStateReader()
+        self._read_reference = JointStateReader()
         self._read_preview = JointTrajectoryReader()
         self._read_params = LabelledArrayReader()
         self._estimate: ArxModel | None = None
@@ -341,13 +341,7 @@ class MvcControllerNode(Node):
         return reference
 
     def _on_joint_state(self, data: bytes) -> None:
-        try:
-            message = self._read_state(data)
-        except ValueError as err:
-            self._joint.dropped += 1
-            self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
-            return
-        sample, reason = self._joint.accept(message)
+        sample, reason = self._joint.accept_bytes(data)
         if sample is None:
             self.get_logger().warning(f'dropped joint_states: {reason}',
                                       throttle_duration_sec=5.0)

@@ -215,11 +215,12 @@ class JointStateFilter:
     Accepts well-formed ``JointState`` samples of one joint in time order, counts the rest.
 
     It reads :class:`~pam_sim.cdr.JointStateData`: the fields of a serialised message
-    (``JointStateReader``, raw subscriptions) or of a message (``JointStateData.from_message``).
+    (:meth:`accept_bytes`, raw subscriptions) or of a message (``JointStateData.from_message``).
     """
 
     def __init__(self, joint_name: str) -> None:
         self.joint_name = joint_name
+        self._reader = JointStateReader()
         self.last_time = -math.inf
         self.dropped = 0
         self.restarts = 0
@@ -238,6 +239,15 @@ class JointStateFilter:
             self.restarts += sample.restarted
             self.last_time = sample.time
         return sample, reason
+
+    def accept_bytes(self, data: bytes) -> tuple[JointSample | None, str]:
+        """Accept the bytes of a raw subscription as :meth:`accept` does; unreadable: dropped."""
+        try:
+            message = self._reader(data)
+        except ValueError as err:
+            self.dropped += 1
+            return None, str(err)
+        return self.accept(message)
 
     def read(self, message: JointStateData) -> tuple[JointSample | None, str]:
         """
@@ -338,7 +348,6 @@ class MrlsEstimatorNode(Node):
         self._estimator = MrlsEstimator(model, self._config)
         self._parameter_names = model.parameter_names(self._config.estimate_offset)
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
-        self._read_state = JointStateReader()
         self._last_voltage: float | None = None
         self._voltages_since_sample = 0
         self._pending: float | None = None      # y(k) whose voltage has not arrived yet [rad]
@@ -424,13 +433,7 @@ class MrlsEstimatorNode(Node):
         self._voltages_since_sample += 1
 
     def _on_joint_state(self, data: bytes) -> None:
-        try:
-            message = self._read_state(data)
-        except ValueError as err:
-            self._joint.dropped += 1
-            self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
-            return
-        sample, reason = self._joint.accept(message)
+        sample, reason = self._joint.accept_bytes(data)
         if sample is None:
             self.get_logger().warning(f'dropped joint_states: {reason}',
                                       throttle_duration_sec=5.0)
