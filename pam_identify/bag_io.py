@@ -17,37 +17,27 @@ before* ``t_(k+1)``, i.e. the voltage held over ``[t_k, t_(k+1))``, so ``y(k+1)`
 are dropped.  ``u`` is returned as the deviation from the valve's centre (``input_offset``,
 5 V), the paper's input.
 
-Crash safety: :func:`flush_writer` puts what a rosbags ``Writer`` holds on disk without closing
-the bag (``bag_recorder`` calls it every ``flush_period``), and :func:`reindex_bag` makes the bag
-of a recorder that died (SIGKILL, power loss) complete again, like ``ros2 bag reindex``.
+A bag without ``metadata.yaml`` or an mcap file without its footer (recorder killed) is refused
+with the way out: :mod:`pam_identify.bag_repair` (``pam_identify reindex``) makes it complete.
 """
 
 from __future__ import annotations
 
 import os
-import re
-import sqlite3
 import struct
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
-import yaml
 from rosbags.highlevel import AnyReader
-from rosbags.interfaces import MessageDefinitionFormat
-from rosbags.rosbag2 import Reader, Writer
-from rosbags.rosbag2.metadata import dump_qos_v9
-from rosbags.rosbag2.storage_mcap import McapWriter
-from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.serde import SerdeError
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 __all__ = ['BagError', 'IdentificationData', 'TopicSeries', 'JOINT_STATE_TYPE', 'FLOAT64_TYPE',
            'deserialize_cdr', 'read_identification_data', 'read_series', 'zoh_align',
-           'estimate_sample_time', 'one_line', 'flush_writer', 'reindex_bag', 'ReindexResult']
+           'estimate_sample_time', 'one_line', 'mcap_has_footer', 'MCAP_MAGIC', 'MCAP_FOOTER']
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 FLOAT64_TYPE = 'std_msgs/msg/Float64'
@@ -55,6 +45,8 @@ STORAGE_SUFFIXES = ('.mcap', '.db3')
 # Fast CDR pads a message that ends in an empty sequence to 8-byte alignment (4 extra bytes of
 # arbitrary value); rosbags' own check allows 3.  Anything beyond 7 trailing bytes is corrupt.
 MAX_CDR_PADDING = 7
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+MCAP_FOOTER = struct.pack('<BQQQI', 0x02, 20, 0, 0, 0) + MCAP_MAGIC    # no summary section
 
 
 def one_line(text: str) -> str:
@@ -206,11 +198,25 @@ def _storage_path(path: Path) -> Path:
 
 def _refuse_torn_mcap(bag: Path, files: list[Path]) -> None:
     """Refuse, with the way out, mcap files that end without their footer."""
-    torn = [p.name for p in files if not _mcap_has_footer(p)]
+    torn = [p.name for p in files if not mcap_has_footer(p)]
     if torn:
         raise BagError(bag, f'cannot read bag: {", ".join(torn)} has no mcap footer (truncated, '
                             'or the recorder was killed before it closed the bag?); '
                             f'`pam_identify reindex {bag}` recovers the whole records it holds')
+
+
+def mcap_has_footer(path: Path) -> bool:
+    """Tell whether ``path`` ends with an mcap footer record and the closing magic."""
+    try:
+        with path.open('rb') as stream:
+            size = stream.seek(0, os.SEEK_END)
+            if size < len(MCAP_MAGIC) + len(MCAP_FOOTER):
+                return False
+            stream.seek(size - len(MCAP_FOOTER))
+            tail = stream.read()
+    except OSError:
+        return False
+    return tail[:9] == MCAP_FOOTER[:9] and tail.endswith(MCAP_MAGIC)
 
 
 def _match_topic(path: Path, name: str, topics: dict[str, str]) -> str:
@@ -440,314 +446,3 @@ def read_identification_data(path: Path | str, *, input_topic: str = 'valve_comm
         u=u_volts - input_offset, y=y, time=(times - times[0]) * 1e-9, sample_time=sample_time,
         input_offset=input_offset, path=str(path), joint=joint, input_topic=inp.topic,
         output_topic=out.topic, output_time_source=out.time_source, dropped_leading=k0)
-
-
-# --- Crash safety: flush a writer that stays open; rebuild the bag of one that died. ---------
-
-MCAP_MAGIC = b'\x89MCAP0\r\n'
-_MCAP_FOOTER = struct.pack('<BQQQI', 0x02, 20, 0, 0, 0) + MCAP_MAGIC   # no summary section
-_MCAP_DATA_END = struct.pack('<BQI', 0x0F, 4, 0)                        # data section CRC unset
-_MCAP_CHUNK, _MCAP_DATA_END_OP, _MCAP_HEADER = 0x06, 0x0F, 0x01
-
-
-def flush_writer(writer: Writer) -> None:
-    """
-    Put every message ``writer`` has taken on disk (and fsync it), leaving the bag open.
-
-    rosbags 0.11 has no public call for this, and without it a killed writer loses everything:
-    its mcap storage holds messages (and the file header) in memory until a chunk reaches
-    1 MiB, its sqlite3 storage commits one transaction at close. So this reaches into rosbags'
-    storage writers, here only: the mcap one's pending chunk is closed (``close_chunk``, only
-    when it holds a message: an empty chunk would carry no valid times) and its file flushed;
-    the sqlite3 one's connection commits. ``test/test_bag_reindex.py`` fails if these
-    internals change.
-    """
-    storage = writer.storage
-    if isinstance(storage, McapWriter):
-        if storage.chunk.msgs:
-            storage.close_chunk()
-        storage.bio.flush()
-        os.fsync(storage.bio.fileno())
-    elif isinstance(storage, Sqlite3Writer):
-        storage.conn.commit()
-    else:
-        raise TypeError(f'cannot flush a rosbags storage writer of type {type(storage)}')
-
-
-@dataclass(frozen=True)
-class ReindexResult:
-    """
-    What :func:`reindex_bag` found and did.
-
-    Attributes
-    ----------
-    path : str
-        The bag directory.
-    storage : str
-        ``'mcap'`` or ``'sqlite3'``.
-    files : tuple of str
-        Storage file names, in the order of ``metadata.yaml``.
-    topics : dict[str, tuple[str, int]]
-        Topic → (message type, message count).
-    message_count : int
-        Messages in the bag.
-    start_ns, duration_ns : int
-        Log time of the first message [ns] and from the first to the last one [ns].
-    repaired : dict[str, str]
-        Storage file → what was done to it (torn mcap tail cut and the footer written,
-        uncommitted sqlite3 transaction rolled back); files left as they were are absent.
-
-    """
-
-    path: str
-    storage: str
-    files: tuple[str, ...]
-    topics: dict[str, tuple[str, int]]
-    message_count: int
-    start_ns: int
-    duration_ns: int
-    repaired: dict[str, str]
-
-    def summary(self) -> str:
-        """One line: the bag, its topics and counts, what was repaired."""
-        topics = ', '.join(f'{name} [{kind}] {count}'
-                           for name, (kind, count) in sorted(self.topics.items())) or 'no topics'
-        line = (f'{self.path}: metadata.yaml rebuilt ({self.storage}, {len(self.files)} file(s), '
-                f'{self.message_count} message(s) over {self.duration_ns * 1e-9:.3f} s: '
-                f'{topics})')
-        for name, what in self.repaired.items():
-            line += f'; {name}: {what}'
-        return line
-
-
-def _natural_key(name: str) -> list[Any]:
-    return [int(part) if part.isdigit() else part for part in re.split(r'(\d+)', name)]
-
-
-def _mcap_has_footer(path: Path) -> bool:
-    """Tell whether ``path`` ends with an mcap footer record and the closing magic."""
-    try:
-        with path.open('rb') as stream:
-            size = stream.seek(0, os.SEEK_END)
-            if size < len(MCAP_MAGIC) + len(_MCAP_FOOTER):
-                return False
-            stream.seek(size - len(_MCAP_FOOTER))
-            tail = stream.read()
-    except OSError:
-        return False
-    return tail[:9] == _MCAP_FOOTER[:9] and tail.endswith(MCAP_MAGIC)
-
-
-def _records_tile(data: bytes) -> bool:
-    """Tell whether ``data`` is a whole sequence of mcap records (no op 0, nothing torn)."""
-    pos = 0
-    while pos < len(data):
-        if pos + 9 > len(data):
-            return False
-        op, length = struct.unpack_from('<BQ', data, pos)
-        pos += 9 + length
-        if op == 0 or pos > len(data):
-            return False
-    return True
-
-
-def _chunk_whole(body: bytes) -> bool:
-    """Tell whether a chunk record's body is complete (uncompressed ones checked inside too)."""
-    if len(body) < 40:
-        return False
-    _, _, uncompressed_size, crc, name_length = struct.unpack_from('<QQQII', body)
-    if 32 + name_length + 8 > len(body):
-        return False
-    compression = body[32:32 + name_length]
-    (compressed_size,) = struct.unpack_from('<Q', body, 32 + name_length)
-    start = 40 + name_length
-    if start + compressed_size > len(body):
-        return False
-    if compression:
-        return True    # compressed: rosbags checks it (size, CRC) when it reads the file
-    data = body[start:start + compressed_size]
-    return (len(data) == uncompressed_size and (not crc or zlib.crc32(data) == crc)
-            and _records_tile(data))
-
-
-def _mcap_data_end(stream: BinaryIO, size: int) -> int:
-    """Offset after the last whole record of the data section (0: not even a whole header)."""
-    stream.seek(0)
-    if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-        return 0
-    pos = whole = len(MCAP_MAGIC)
-    while pos + 9 <= size:
-        stream.seek(pos)
-        op, length = struct.unpack('<BQ', stream.read(9))
-        if op in (0, _MCAP_DATA_END_OP) or pos + 9 + length > size:
-            break                                  # torn or zero-filled tail, or the summary
-        if pos == len(MCAP_MAGIC):
-            header = stream.read(length)
-            if op != _MCAP_HEADER or not header.strip(b'\0'):
-                return 0                           # the header record itself torn
-            if header[4:4 + struct.unpack_from('<I', header)[0]] != b'ros2':
-                raise BagError(stream.name, 'not a rosbag2 mcap file (profile is not ros2)')
-        elif op == _MCAP_CHUNK and not _chunk_whole(stream.read(length)):
-            break
-        pos += 9 + length
-        whole = pos
-    return whole if whole > len(MCAP_MAGIC) else 0
-
-
-def _repair_mcap(path: Path) -> str | None:
-    """
-    Make an mcap file whose writer died readable: cut its torn tail, write the footer.
-
-    The data section is kept up to its last whole record; a DataEnd record and a footer
-    without summary follow (the summary is optional in mcap: readers then scan the file, as
-    rosbags does). Nothing is done to a file that has its footer. Returns what was done.
-    """
-    if _mcap_has_footer(path):
-        return None
-    with path.open('r+b') as stream:
-        size = stream.seek(0, os.SEEK_END)
-        stream.seek(0)
-        if not MCAP_MAGIC.startswith(stream.read(len(MCAP_MAGIC))):
-            raise BagError(path, 'not an mcap file (no mcap magic at its start)')
-        end = _mcap_data_end(stream, size)
-        stream.truncate(end)
-        stream.seek(end)
-        if end == 0:   # not even the header reached the disk: an empty bag
-            profile, library = b'ros2', b'pam_identify reindex'
-            stream.write(MCAP_MAGIC + struct.pack('<BQI', _MCAP_HEADER, 8 + len(profile)
-                                                  + len(library), len(profile)) + profile
-                         + struct.pack('<I', len(library)) + library)
-        stream.write(_MCAP_DATA_END + _MCAP_FOOTER)
-        stream.flush()
-        os.fsync(stream.fileno())
-    if end == 0:
-        return f'no whole record in its {size} bytes: written as an empty mcap file'
-    torn = f'{size - end} torn byte(s) cut at the end' if size > end else 'no torn record'
-    return f'footer written ({torn})'
-
-
-def _recover_sqlite(path: Path) -> str | None:
-    """Roll back the transaction a killed sqlite3 writer left open (its hot journal)."""
-    journal = path.with_name(path.name + '-journal')
-    had_journal = journal.exists() and journal.stat().st_size > 0
-    try:
-        connection = sqlite3.connect(f'file:{path}?mode=rw', uri=True)
-        try:
-            (check,) = connection.execute('PRAGMA quick_check').fetchone()
-        finally:
-            connection.close()
-    except sqlite3.Error as err:
-        raise BagError(path, f'cannot open the sqlite3 database: {err}') from None
-    if check != 'ok':
-        raise BagError(path, f'sqlite3 database damaged: {check}')
-    return 'uncommitted transaction rolled back' if had_journal else None
-
-
-def _type_hash(store: Typestore, connection: Any) -> str:
-    """RIHS01 hash of a connection's type: the storage's, else from its definition."""
-    if connection.digest:
-        return str(connection.digest)
-    msgtype = connection.msgtype
-    try:
-        if (msgtype not in store.fielddefs
-                and connection.msgdef.format == MessageDefinitionFormat.MSG):
-            store.register(get_types_from_msg(connection.msgdef.data, msgtype))
-        return store.hash_rihs01(msgtype)
-    except Exception:  # noqa: BLE001 - the hash is optional in metadata.yaml
-        return ''
-
-
-def reindex_bag(path: Path | str) -> ReindexResult:
-    """
-    Rebuild ``metadata.yaml`` of a bag directory from its storage files (``ros2 bag reindex``).
-
-    For a bag whose recorder died before closing it. An mcap file without its footer has
-    its torn tail (an incomplete last record) cut and a footer written, so every whole
-    record it holds can be read; a sqlite3 database has the transaction the writer left
-    open rolled back (what was committed stays). Topics, types, message counts, start and
-    duration come from the storage files; an existing ``metadata.yaml`` is replaced. The
-    result is checked by reading every message back with rosbags' ``Reader``.
-
-    Raises
-    ------
-    BagError
-        Not a directory, no or mixed storage files, a file that is not a bag, or the rebuilt
-        bag unreadable (then no ``metadata.yaml`` is left behind).
-
-    """
-    path = Path(path)
-    if not path.exists():
-        raise BagError(path, 'no such file or directory')
-    if not path.is_dir():
-        raise BagError(path, 'not a bag directory (reindex rebuilds the metadata.yaml of a '
-                             'directory holding .mcap or .db3 files)')
-    by_kind = {suffix: sorted((p for p in path.iterdir() if p.suffix == suffix and p.is_file()),
-                              key=lambda p: _natural_key(p.name)) for suffix in STORAGE_SUFFIXES}
-    present = [suffix for suffix, files in by_kind.items() if files]
-    if len(present) != 1:
-        what = 'both .mcap and .db3 files' if present else 'no .mcap or .db3 file'
-        raise BagError(path, f'cannot reindex: {what} in the directory')
-    storage = 'mcap' if present[0] == '.mcap' else 'sqlite3'
-    files = by_kind[present[0]]
-    repair = _repair_mcap if storage == 'mcap' else _recover_sqlite
-    repaired = {f.name: what for f in files if (what := repair(f)) is not None}
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    topics: dict[tuple[str, str, str, str], dict[str, Any]] = {}
-    file_entries = []
-    for file in files:
-        try:
-            with Reader(file) as reader:
-                count = reader.message_count
-                start = reader.start_time
-                for connection in reader.connections:
-                    qos = dump_qos_v9(connection.ext.offered_qos_profiles)
-                    key = (connection.topic, connection.msgtype,
-                           connection.ext.serialization_format, repr(qos))
-                    entry = topics.setdefault(key, {'topic_metadata': {
-                        'name': connection.topic, 'type': connection.msgtype,
-                        'serialization_format': connection.ext.serialization_format,
-                        'offered_qos_profiles': qos,
-                        'type_description_hash': _type_hash(store, connection)},
-                        'message_count': 0})
-                    entry['message_count'] += connection.msgcount
-                duration = reader.duration - 1 if count else 0
-        except Exception as err:  # rosbags raises many types on a damaged file
-            raise BagError(file, f'cannot read the storage file ({type(err).__name__}: '
-                                 f'{one_line(str(err))})') from None
-        file_entries.append({'path': file.name, 'starting_time': {
-            'nanoseconds_since_epoch': start}, 'duration': {'nanoseconds': duration},
-            'message_count': count})
-    counted = [f for f in file_entries if f['message_count']]
-    start = min((f['starting_time']['nanoseconds_since_epoch'] for f in counted),
-                default=2**63 - 1)
-    end = max((f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
-               for f in counted), default=start)
-    total = sum(f['message_count'] for f in file_entries)
-    metadata = {'rosbag2_bagfile_information': {
-        'version': 9, 'storage_identifier': storage,
-        'relative_file_paths': [f.name for f in files],
-        'duration': {'nanoseconds': end - start}, 'starting_time': {
-            'nanoseconds_since_epoch': start},
-        'message_count': total, 'topics_with_message_count': list(topics.values()),
-        'compression_format': '', 'compression_mode': '', 'files': file_entries,
-        'custom_data': None, 'ros_distro': 'rosbags'}}
-    target = path / 'metadata.yaml'
-    temporary = path / '.metadata.yaml.tmp'
-    temporary.write_text(yaml.safe_dump(metadata, default_flow_style=False, sort_keys=False),
-                         encoding='utf8')
-    os.replace(temporary, target)
-    try:
-        with Reader(path) as reader:
-            read = sum(1 for _ in reader.messages())
-        if read != total:
-            raise ValueError(f'{read} message(s) read back, {total} counted')
-    except Exception as err:  # noqa: BLE001 - no metadata.yaml for a bag that does not read
-        target.unlink()
-        raise BagError(path, f'the rebuilt bag does not read back ({type(err).__name__}: '
-                             f'{one_line(str(err))})') from None
-    return ReindexResult(
-        path=str(path), storage=storage, files=tuple(f.name for f in files),
-        topics={key[0]: (entry['topic_metadata']['type'], entry['message_count'])
-                for key, entry in topics.items()},
-        message_count=total, start_ns=start, duration_ns=end - start, repaired=repaired)

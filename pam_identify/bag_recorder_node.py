@@ -5,11 +5,12 @@ from __future__ import annotations
 import importlib
 import queue
 import signal
+import sqlite3
 import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -19,7 +20,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from pam_identify.bag_io import flush_writer
+from pam_identify.bag_repair import flush_writer
 from pam_sim.ros_common import Topics, run_node, spin_single_threaded
 
 __all__ = ['BagRecorderNode', 'RecorderError', 'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
@@ -35,6 +36,10 @@ RECORDER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 # Range of flush_period [s]: what a SIGKILL or a power loss may cost at most, in wall time.
 FLUSH_PERIOD_RANGE = (0.01, 60.0)
+# Failures of the disk (full, I/O error), which may pass: counted, warned, writing goes on.
+# Any other exception from the rosbags writer means it is unusable: writing stops.
+TRANSIENT_ERRORS = (OSError, sqlite3.OperationalError)
+WARNING_THROTTLE = 5.0   # s between two warnings of the same failure
 
 
 class RecorderError(ValueError):
@@ -58,16 +63,27 @@ class BagWriterThread:
     The sqlite3 storage may only be used from the thread that opened it, and the executor
     calling the subscriptions is not necessarily the thread that built the node; a writer
     thread serves both storages alike and keeps disk I/O out of the callbacks. What it has
-    written is put on disk (:func:`~pam_identify.bag_io.flush_writer`) at most
+    written is put on disk (:func:`~pam_identify.bag_repair.flush_writer`) at most
     ``flush_period`` [s, wall clock] after it was written, so a SIGKILL or a power loss costs
     at most that much of the recording (``pam_identify reindex`` makes such a bag complete).
+
+    A failure never stops the recording silently: a failed flush (disk full, I/O error) is
+    counted and retried one ``flush_period`` later while writing goes on; a failed write of
+    one message is counted and that message lost; any other error of the rosbags writer makes
+    it unusable (``unusable`` set, later messages dropped). Each failure is passed at once to
+    ``report(kind, text)``, kind one of ``'flush'``, ``'write'``, ``'add'``, ``'unusable'``.
     """
 
     def __init__(self, path: Path, storage: StoragePlugin, typestore: Any,
-                 flush_period: float = 1.0) -> None:
+                 flush_period: float = 1.0,
+                 report: Callable[[str, str], None] | None = None) -> None:
         self.counts: dict[str, int] = {}
         self.flushes = 0
-        self.error: str | None = None
+        self.flush_failures = 0
+        self.write_failures = 0
+        self.last_failure: str | None = None    # the latest failure, as 'what: Error: text'
+        self.unusable: str | None = None        # set once the writer is beyond use
+        self._report = report
         self._typestore = typestore
         self._flush_period = flush_period
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -106,6 +122,16 @@ class BagWriterThread:
         self._thread.join()
         return True
 
+    def failures_line(self) -> str:
+        """What failed so far, for the closing line ('' when nothing did)."""
+        parts = [f'{n} {what} failed' for n, what in (
+            (self.flush_failures, 'flush(es)'), (self.write_failures, 'write(s)')) if n]
+        if self.unusable:
+            parts.append(f'writer unusable, messages after it lost: {self.unusable}')
+        elif parts:
+            parts.append(f'last: {self.last_failure}')
+        return ', '.join(parts)
+
     def _run(self, path: Path, storage: StoragePlugin, opened: queue.SimpleQueue) -> None:
         try:
             writer = Writer(path, version=9, storage_plugin=storage)
@@ -124,37 +150,76 @@ class BagWriterThread:
                 except queue.Empty:
                     item = None
                 if flush_at is not None and time.monotonic() >= flush_at:
-                    flush_at = None
-                    self._flush(writer)
+                    # a failed flush is retried one period later, writes or not meanwhile
+                    flush_at = None if self._flush(writer) else (
+                        time.monotonic() + self._flush_period)
                 if item is None:
                     continue
                 if item[0] == 'close':
                     break
-                if self.error is not None:
+                if self.unusable is not None:
                     continue
                 if flush_at is None:
                     flush_at = time.monotonic() + self._flush_period
-                try:
-                    if item[0] == 'add':
-                        connections[item[1]] = writer.add_connection(
-                            item[1], item[2], typestore=self._typestore)
-                        self.counts[item[1]] = 0
-                    else:
-                        writer.write(connections[item[1]], item[2], item[3])
-                        self.counts[item[1]] += 1
-                except Exception as error:  # noqa: BLE001 - keep the bag closable
-                    self.error = f'{type(error).__name__}: {error}'
+                self._apply(writer, connections, item)
         finally:
-            writer.close()
+            try:
+                writer.close()
+            except Exception as error:  # noqa: BLE001 - said in the closing line
+                self._fail('unusable', f'closing the bag failed: {type(error).__name__}: '
+                                       f'{error}')
 
-    def _flush(self, writer: Writer) -> None:
-        if self.error is not None:
-            return
+    def _apply(self, writer: Writer, connections: dict[str, Any], item: tuple) -> None:
+        """Add a connection or write a message; a failure is counted and reported."""
+        kind, topic = item[0], item[1]
+        try:
+            if kind == 'add':
+                connections[topic] = writer.add_connection(
+                    topic, item[2], typestore=self._typestore)
+                self.counts[topic] = 0
+            elif topic in connections:
+                writer.write(connections[topic], item[2], item[3])
+                self.counts[topic] += 1
+            else:      # its add_connection failed (reported then)
+                self.write_failures += 1
+        except Exception as error:  # noqa: BLE001 - keep the bag closable
+            text = f'{kind} {topic} failed: {type(error).__name__}: {error}'
+            if kind == 'add':
+                self._fail('add', text + ' (the topic is not recorded)')
+            elif isinstance(error, TRANSIENT_ERRORS):
+                self.write_failures += 1
+                self._fail('write', text)
+            else:
+                self._fail('unusable', text)
+
+    def _flush(self, writer: Writer) -> bool:
+        """Put what was written on disk; False (counted, reported) when that failed."""
         try:
             flush_writer(writer)
-            self.flushes += 1
+        except TRANSIENT_ERRORS as error:
+            self.flush_failures += 1
+            self._fail('flush', f'flush failed: {type(error).__name__}: {error}')
+            return False
         except Exception as error:  # noqa: BLE001 - keep the bag closable
-            self.error = f'flush failed: {type(error).__name__}: {error}'
+            self.flush_failures += 1
+            self._fail('unusable', f'flush failed: {type(error).__name__}: {error}')
+            return False
+        self.flushes += 1
+        return True
+
+    def _fail(self, kind: str, text: str) -> None:
+        """Record a failure of ``kind`` (add, flush, write, unusable) and report it."""
+        self.last_failure = text
+        if kind == 'unusable':
+            if self.unusable is not None:
+                return
+            self.unusable = text
+        if self._report is not None:
+            try:
+                self._report(kind, f'{text} ({self.flush_failures} flush(es), '
+                                   f'{self.write_failures} write(s) failed so far)')
+            except Exception:  # noqa: BLE001,S110 - a report must not stop the writer
+                pass
 
 
 class BagRecorderNode(Node):
@@ -223,7 +288,7 @@ class BagRecorderNode(Node):
         self._recording: dict[str, Any] = {}
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = BagWriterThread(self.bag_path, STORAGES[storage], self._typestore,
-                                       flush_period)
+                                       flush_period, self._report_failure)
         for name, type_name in wanted.items():
             if type_name:
                 self._subscribe(name, type_name)
@@ -245,6 +310,22 @@ class BagRecorderNode(Node):
     def message_count(self) -> dict[str, int]:
         """Messages written so far, per resolved topic name."""
         return dict(self._writer.counts)
+
+    def _report_failure(self, kind: str, text: str) -> None:
+        """Say at once (called by the writer thread) that writing the bag failed."""
+        logger = self.get_logger()
+        if kind == 'unusable':
+            logger.error(f'bag {self.bag_path}: the writer is unusable, NOTHING MORE IS '
+                         f'RECORDED: {text}')
+        elif kind == 'add':
+            logger.error(f'bag {self.bag_path}: {text}')
+        elif kind == 'flush':
+            logger.warning(f'bag {self.bag_path}: {text}; retried every flush_period, recording '
+                           'goes on (what is not flushed is lost if the recorder dies)',
+                           throttle_duration_sec=WARNING_THROTTLE)
+        else:
+            logger.warning(f'bag {self.bag_path}: {text}; that message is lost, recording goes '
+                           'on', throttle_duration_sec=WARNING_THROTTLE)
 
     def _discover(self) -> None:
         if not self._pending:
@@ -272,8 +353,8 @@ class BagRecorderNode(Node):
         counts = self._writer.counts
         line = f'bag {self.bag_path} closed: {sum(counts.values())} message(s) ' + ', '.join(
             f'{topic}={count}' for topic, count in counts.items())
-        if self._writer.error:
-            line += f'; writing failed: {self._writer.error}'
+        if failures := self._writer.failures_line():
+            line += f'; {failures}'
         # Not context.ok() here: on shutdown this runs with the context's lock held.
         try:
             self.get_logger().info(line)

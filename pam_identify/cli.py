@@ -7,7 +7,8 @@ Usage::
                  [--nb 2] [--integrator] [--delay auto|N] [--seed S]
                  [--input-topic valve_command] [--output-topic joint_states] [--joint pam_joint]
                  [--validate BAG2] [--out MODEL.yaml] [--report-dir DIR]
-    pam_identify reindex BAG [BAG ...]     # rebuild metadata.yaml of a bag whose recorder died
+    pam_identify reindex BAG [BAG ...]     # rebuild metadata.yaml of a bag whose recorder died,
+                                           # once it has exited (files are repaired in place)
 
 Examples::
 
@@ -42,8 +43,8 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from pam_identify.arx import ModelError
-from pam_identify.bag_io import (BagError, IdentificationData, one_line,
-                                 read_identification_data, reindex_bag)
+from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
+from pam_identify.bag_repair import reindex_bag
 from pam_identify.ga import GaSettings
 from pam_identify.identification import identify
 from pam_identify.model_file import save_model
@@ -368,8 +369,11 @@ def build_reindex_parser() -> argparse.ArgumentParser:
         prog=f'{PROG} reindex', description=(
             'Rebuild metadata.yaml of a rosbag2 bag directory from its storage files, like '
             '`ros2 bag reindex`: for a bag whose recorder was killed (SIGKILL, power loss) '
-            'before closing it. A torn mcap tail is cut and the footer written, an open '
-            'sqlite3 transaction rolled back; an existing metadata.yaml is replaced. Prints '
+            'before closing it, and only once that recorder has exited: the storage files are '
+            'repaired in place (a torn mcap tail is cut and the footer written, an open '
+            'sqlite3 transaction rolled back), so a file some process still holds open for '
+            'writing is refused (checked through /proc on Linux). An existing metadata.yaml '
+            'is replaced. Prints '
             'one line per bag (topics, counts, repairs); exit code 2 and one line on stderr '
             'when a bag cannot be rebuilt.'))
     parser.add_argument('bags', type=Path, nargs='+', metavar='BAG',

@@ -213,7 +213,7 @@ def test_subprocess_bad_parameter_exits_2_with_one_line(param, reason, tmp_path,
 def test_writer_thread_puts_messages_on_disk_within_flush_period(storage, tmp_path):
     import shutil
 
-    from pam_identify.bag_io import reindex_bag
+    from pam_identify.bag_repair import reindex_bag
     from pam_identify.bag_recorder_node import STORAGES, BagWriterThread
 
     period = 0.2
@@ -230,7 +230,7 @@ def test_writer_thread_puts_messages_on_disk_within_flush_period(storage, tmp_pa
     finally:
         writer.close()
     assert reindex_bag(tmp_path / 'killed').topics == {
-        '/valve_command': ('std_msgs/msg/Float64', 50)}
+        ('/valve_command', 'std_msgs/msg/Float64'): 50}
     assert [m.data for _, m in read_bag(tmp_path / 'killed')['/valve_command']] == \
         [float(k) for k in range(50)]
 
@@ -330,3 +330,136 @@ def test_params_file_loads(tmp_path):
     finally:
         rclpy.shutdown(context=context)
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file()
+
+
+def float64_raw(value: float) -> bytes:
+    return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types['std_msgs/msg/Float64'](data=value),
+                                         'std_msgs/msg/Float64'))
+
+
+def wait_for(condition, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_failed_flush_is_reported_retried_and_recording_goes_on(storage, tmp_path,
+                                                                monkeypatch):
+    import shutil
+
+    from pam_identify import bag_recorder_node
+    from pam_identify.bag_recorder_node import STORAGES, BagWriterThread
+    from pam_identify.bag_repair import reindex_bag
+
+    failures = [OSError(5, 'Input/output error')] * 2       # the first two flushes fail
+    real_flush = bag_recorder_node.flush_writer
+
+    def flaky_flush(writer) -> None:
+        if failures:
+            raise failures.pop()
+        real_flush(writer)
+
+    monkeypatch.setattr(bag_recorder_node, 'flush_writer', flaky_flush)
+    reports = []
+    period = 0.05
+    writer = BagWriterThread(tmp_path / 'bag', STORAGES[storage], TYPESTORE, period,
+                             lambda kind, text: reports.append((kind, text)))
+    try:
+        writer.add_connection('/valve_command', 'std_msgs/msg/Float64')
+        for k in range(30):
+            writer.write('/valve_command', 1_000_000 * (k + 1), float64_raw(k))
+        assert wait_for(lambda: writer.flush_failures == 1), reports
+        assert reports[0][0] == 'flush' and 'OSError' in reports[0][1], reports  # at once
+        for k in range(30, 60):                  # written after the failed flush
+            writer.write('/valve_command', 1_000_000 * (k + 1), float64_raw(k))
+        # retried each period, new writes or not: the third attempt succeeds
+        assert wait_for(lambda: writer.flushes >= 1 and writer.counts['/valve_command'] == 60)
+        time.sleep(3 * period)                    # any flush still due is done
+        shutil.copytree(tmp_path / 'bag', tmp_path / 'killed')    # what a SIGKILL would leave
+    finally:
+        writer.close()
+    assert writer.flush_failures == 2 and writer.unusable is None
+    assert [kind for kind, _ in reports] == ['flush', 'flush']
+    assert '2 flush(es) failed' in writer.failures_line()
+    assert reindex_bag(tmp_path / 'killed').topics == {
+        ('/valve_command', 'std_msgs/msg/Float64'): 60}
+    for bag in ('killed', 'bag'):
+        assert [m.data for _, m in read_bag(tmp_path / bag)['/valve_command']] == \
+            [float(k) for k in range(60)], bag
+
+
+@pytest.mark.parametrize('error, unusable', [(OSError(28, 'No space left on device'), False),
+                                             (ValueError('write to closed file'), True)])
+def test_failed_write_is_counted_and_only_an_unusable_writer_stops(error, unusable, tmp_path,
+                                                                   monkeypatch):
+    from rosbags.rosbag2 import Writer
+
+    from pam_identify.bag_recorder_node import STORAGES, BagWriterThread
+
+    real_write = Writer.write
+
+    def write_failing_at_10(self, connection, timestamp, data) -> None:
+        if timestamp == 1_000_000 * 11:
+            raise error
+        real_write(self, connection, timestamp, data)
+
+    monkeypatch.setattr(Writer, 'write', write_failing_at_10)
+    reports = []
+    writer = BagWriterThread(tmp_path / 'bag', STORAGES['mcap'], TYPESTORE, 0.05,
+                             lambda kind, text: reports.append((kind, text)))
+    try:
+        writer.add_connection('/valve_command', 'std_msgs/msg/Float64')
+        for k in range(30):
+            writer.write('/valve_command', 1_000_000 * (k + 1), float64_raw(k))
+    finally:
+        writer.close()
+    recorded = [m.data for _, m in read_bag(tmp_path / 'bag')['/valve_command']]
+    assert [kind for kind, _ in reports] == ['unusable' if unusable else 'write'], reports
+    assert type(error).__name__ in reports[0][1]
+    if unusable:      # said once; the bag still closes with what came before
+        assert recorded == [float(k) for k in range(10)]
+        assert writer.unusable and 'writer unusable' in writer.failures_line()
+    else:             # one message lost, the rest recorded
+        assert recorded == [float(k) for k in range(30) if k != 10]
+        assert writer.write_failures == 1 and writer.unusable is None
+        assert '1 write(s) failed' in writer.failures_line()
+
+
+def test_recorder_warns_of_failed_flushes_throttled_and_keeps_recording(
+        tmp_path, ros_context, spin_nodes, wait_until, monkeypatch, capfd):
+    import rclpy
+
+    from pam_identify import bag_recorder_node
+
+    def failing_flush(writer) -> None:
+        raise OSError(5, 'Input/output error')
+
+    monkeypatch.setattr(bag_recorder_node, 'flush_writer', failing_flush)
+    recorder = BagRecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')), Parameter('flush_period', value=0.02),
+        Parameter('topics', value=['valve_command']),
+        Parameter('types', value=['std_msgs/msg/Float64']),
+        Parameter('optional_topics', value=['never_published'])])
+    source = rclpy.create_node('source', context=ros_context)
+    commands = source.create_publisher(Float64, 'valve_command', QOS)
+    spin_nodes(recorder, source)
+    assert wait_until(lambda: commands.get_subscription_count() == 1)
+    for k in range(40):
+        commands.publish(Float64(data=float(k)))
+        time.sleep(0.005)
+    assert wait_until(lambda: recorder.message_count.get('/valve_command') == 40)
+    assert wait_until(lambda: recorder._writer.flush_failures >= 5)
+    recorder.close()
+    failures = recorder._writer.flush_failures
+    stderr = capfd.readouterr().err
+    warnings = [line for line in stderr.splitlines() if 'flush failed' in line]
+    assert len(warnings) == 2, stderr           # the first at once, then only the closing line
+    assert 'WARN' in warnings[0] and 'recording goes on' in warnings[0], warnings
+    assert f'{failures} flush(es) failed' in warnings[1] and 'closed: 40 message(s)' in \
+        warnings[1], warnings
+    assert [m.data for _, m in read_bag(tmp_path / 'bag')['/valve_command']] == \
+        [float(k) for k in range(40)]

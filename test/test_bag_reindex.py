@@ -15,7 +15,8 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from pam_identify import cli
-from pam_identify.bag_io import BagError, flush_writer, read_identification_data, reindex_bag
+from pam_identify.bag_io import BagError, read_identification_data
+from pam_identify.bag_repair import flush_writer, reindex_bag
 from process_harness import Observer, ProcessHarness, read_bag, script_path
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -79,7 +80,7 @@ def test_flush_writer_puts_what_was_written_on_disk(storage: str, tmp_path: Path
     finally:
         writer.close()
     result = reindex_bag(copy)
-    assert result.topics == {'/a': (FLOAT64, 300), '/b': (FLOAT64, 300)}
+    assert result.topics == {('/a', FLOAT64): 300, ('/b', FLOAT64): 300}
     first_300, all_400 = list(map(float, range(300))), list(map(float, range(400)))
     assert bag_values(copy) == {'/a': first_300, '/b': first_300}
     assert bag_values(tmp_path / 'bag') == {'/a': all_400, '/b': all_400}
