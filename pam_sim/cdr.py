@@ -272,11 +272,16 @@ class JointStateData(NamedTuple):
                    message.velocity, message.effort)
 
 
-def _joint_state_fields(reader: CdrReader) -> JointStateData:
+def _header(reader: CdrReader) -> tuple[int, int, tuple[str, ...]]:
+    """Read ``std_msgs/Header`` and the joint names after it: ``(sec, nanosec, names)``."""
     sec, nanosec = reader.stamp()
-    reader.string()                     # frame_id
-    return JointStateData(sec, nanosec, tuple(reader.strings()), reader.float64s(),
-                          reader.float64s(), reader.float64s())
+    reader.string()                        # frame_id
+    return sec, nanosec, tuple(reader.strings())
+
+
+def _joint_state_fields(reader: CdrReader) -> JointStateData:
+    return JointStateData(*_header(reader), reader.float64s(), reader.float64s(),
+                          reader.float64s())
 
 
 def read_joint_state(data: bytes) -> JointStateData:
@@ -334,9 +339,7 @@ class JointStateReader:
         self._length = -1
         try:
             reader = CdrReader(data)
-            sec, nanosec = reader.stamp()
-            reader.string()                # frame_id
-            names = tuple(reader.strings())
+            sec, nanosec, names = _header(reader)
             start = reader.offset
             arrays = reader.float64s(), reader.float64s(), reader.float64s()
         except (ValueError, struct.error, UnicodeDecodeError):
@@ -414,9 +417,7 @@ class JointTrajectoryReader:
         self._length = -1
         try:
             reader = CdrReader(data)
-            sec, nanosec = reader.stamp()
-            reader.string()                # frame_id
-            names = tuple(reader.strings())
+            sec, nanosec, names = _header(reader)
             points = reader.uint32()
             start = reader.offset
             positions, offsets, counts = [], [], set()
