@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -152,6 +153,59 @@ def test_reindex_refuses_what_is_not_a_bag(tmp_path: Path, capsys) -> None:
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and reason in lines[0] and 'reindex' in lines[0], lines
         assert not (bag / 'metadata.yaml').exists()
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_reindex_refuses_a_file_still_open_for_writing(storage: str, tmp_path: Path,
+                                                       capsys) -> None:
+    writer, connections = open_writer(tmp_path / 'bag', storage)
+    try:
+        write(writer, connections, 0, 100)
+        flush_writer(writer)
+        bag = crashed_copy(tmp_path / 'bag', tmp_path / 'killed')
+    finally:
+        writer.close()
+    (file,) = [p for p in bag.iterdir() if p.suffix in ('.mcap', '.db3')]
+    before = file.read_bytes()
+    holder = subprocess.Popen(         # a recorder still running: the file open for appending
+        [sys.executable, '-c', 'import sys; f = open(sys.argv[1], "ab"); print("open", '
+         'flush=True); sys.stdin.read()', str(file)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == 'open\n'
+        with file.open('rb'):          # a reader does not count
+            with pytest.raises(BagError, match=f'still open for writing by process '
+                                               f'{holder.pid} .*recorder has exited'):
+                reindex_bag(bag)
+            assert cli.main(['reindex', str(bag)]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and 'still open for writing' in lines[0], lines
+        assert file.read_bytes() == before and not (bag / 'metadata.yaml').exists()
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=10.0)
+    assert holder.returncode == 0
+    assert reindex_bag(bag).topics == {('/a', FLOAT64): 100, ('/b', FLOAT64): 100}
+    assert bag_values(bag) == {'/a': list(map(float, range(100))),
+                               '/b': list(map(float, range(100)))}
+
+
+def test_reindex_counts_a_topic_recorded_with_two_types_apart(tmp_path: Path) -> None:
+    int32 = 'std_msgs/msg/Int32'
+    writer = Writer(tmp_path / 'bag', version=9, storage_plugin=STORAGES['mcap'])
+    writer.open()
+    as_float = writer.add_connection('/a', FLOAT64, typestore=TYPESTORE)
+    as_int = writer.add_connection('/a', int32, typestore=TYPESTORE)
+    for k in range(30):
+        writer.write(as_float, 1_000_000 * (k + 1), float64_cdr(float(k)))
+    for k in range(30, 40):
+        writer.write(as_int, 1_000_000 * (k + 1), bytes(TYPESTORE.serialize_cdr(
+            TYPESTORE.types[int32](data=k), int32)))
+    writer.close()
+    (tmp_path / 'bag' / 'metadata.yaml').unlink()
+    result = reindex_bag(tmp_path / 'bag')
+    assert result.topics == {('/a', FLOAT64): 30, ('/a', int32): 10}
+    assert f'/a [{FLOAT64}] 30, /a [{int32}] 10' in result.summary()
 
 
 def record_and_kill(tmp_path: Path, storage: str) -> tuple[Path, dict[str, int]]:
