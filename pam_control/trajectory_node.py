@@ -18,8 +18,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
                                     check_config, make_trajectory)
-from pam_sim.parameters import ConfigError, spec
 from pam_sim.cdr import JointStateReader, SerializedTemplate
+from pam_sim.parameters import ConfigError, spec
 from pam_sim.ros_common import RELIABLE_QOS, SENSOR_QOS, Topics, declare_config, run_node
 
 __all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']

@@ -19,10 +19,10 @@ from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
 from pam_sim.arx_plant import ArxPlant, ArxPlantParams
+from pam_sim.cdr import SerializedTemplate, read_float64
 from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, spec, validate
 from pam_sim.plant import Measurement, PamJointParams, PamJointPlant
-from pam_sim.cdr import SerializedTemplate, read_float64
 from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_config, refuse_invalid, run_node,
                                 spin_events)
 
@@ -440,15 +440,15 @@ class JointSimNode(Node):
         self.counters['commands'] += 1
         try:
             value = read_float64(data)
+            problem = f'non-finite valve_command {value!r}'
         except ValueError as error:
             value = math.nan            # counted and ignored as a non-finite command
-            self.get_logger().warning(f'unreadable valve_command: {error}',
-                                      throttle_duration_sec=1.0)
+            problem = f'unreadable valve_command ({error})'
         if not math.isfinite(value):
             self.counters['nonfinite'] += 1
             self.get_logger().warning(
-                f'ignored non-finite valve_command {value!r}: holding '
-                f'{self.applied_voltage:.3f} V', throttle_duration_sec=1.0)
+                f'ignored {problem}: holding {self.applied_voltage:.3f} V',
+                throttle_duration_sec=1.0)
         else:
             low, high = self._valve_range
             if not low <= value <= high:

@@ -1,8 +1,8 @@
 """
 Conventions every pam_manipulator node shares: environment, topic names, QoS, parameters.
 
-With :mod:`pam_sim.cdr` (messages as CDR bytes) the ROS-facing helper modules; the algorithms
-import neither.
+This module and :mod:`pam_sim.cdr` (messages as CDR bytes) are the only ROS-facing helpers;
+the algorithms import neither.
 """
 
 from __future__ import annotations
