@@ -123,7 +123,7 @@ class BagWriterThread:
         return True
 
     def failures_line(self) -> str:
-        """What failed so far, for the closing line ('' when nothing did)."""
+        """Say what failed so far, for the closing line ('' when nothing did)."""
         parts = [f'{n} {what} failed' for n, what in (
             (self.flush_failures, 'flush(es)'), (self.write_failures, 'write(s)')) if n]
         if self.unusable:

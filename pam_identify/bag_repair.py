@@ -226,7 +226,7 @@ def _type_hash(store: Typestore, connection: Any) -> str:
 
 def writers_of(path: Path, proc: Path = Path('/proc')) -> list[str]:
     """
-    Processes that hold ``path`` open for writing, as ``'PID (name)'``; empty without ``/proc``.
+    List the processes holding ``path`` open for writing (``'PID (name)'``; none without /proc).
 
     Linux only: every ``/proc/PID/fd`` symlink is compared with ``path`` and its access mode
     read from ``/proc/PID/fdinfo``; processes of other users (unreadable) are not seen.
