@@ -641,8 +641,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='comma-separated loop rates [Hz]; the first should be 100')
     parser.add_argument('--law', default='gpc', choices=('gpc', 'mvc', 'pid'))
     parser.add_argument('--transport', default='udp', choices=('udp', 'default'),
-                        help='udp: UDPv4 only, as the test harness (immune to other sessions\' '
-                             'shm clean-up); default: Fast DDS default (shared memory + UDP)')
+                        help='udp: FASTDDS_BUILTIN_TRANSPORTS=UDPv4, as the test harness asks; '
+                             'default: Fast DDS\'s default. Under LOCALHOST discovery '
+                             'rmw_fastrtps sets the transports itself, and shared memory was '
+                             'in use with either here (segments in /dev/shm)')
     parser.add_argument('--profile', default='', metavar='RATES',
                         help='comma-separated rates at which py-spy samples every node process '
                              'over the window and the busiest functions are printed')

@@ -118,11 +118,11 @@ def ros_subprocess_env(tmp_path) -> Iterator[dict]:
     """
     Give the environment for a console-script subprocess: loopback, this session's domain.
 
-    The subprocess uses Fast DDS's UDPv4 transport only, so it creates no shared-memory
-    segments another session's clean-up could remove under it (nor leaves any when killed);
-    at teardown the harness's sweep still removes any segment made during the test that no live
-    process holds (the one clean-up of every test; ``scripts/env.sh`` runs ``fastdds shm clean``
-    once at the end of a session).
+    It asks Fast DDS for its UDPv4 transport only; under ``ROS_AUTOMATIC_DISCOVERY_RANGE=
+    LOCALHOST`` rmw_fastrtps sets the transports itself and shared memory is used all the same
+    (measured: a killed subprocess leaves its segment). At teardown the harness's sweep removes
+    every segment made during the test that no other live process holds (the one clean-up of
+    every test; ``scripts/env.sh`` runs ``fastdds shm clean`` once at the end of a session).
     """
     import sys
     from pathlib import Path

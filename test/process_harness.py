@@ -141,10 +141,11 @@ def shm_segments() -> set[str]:
         return set()
 
 
-def _segments_held_by_live_processes() -> set[str]:
+def _segments_held_by_other_processes() -> set[str]:
     held: set[str] = set()
+    own = str(os.getpid())
     for pid in os.listdir('/proc'):
-        if not pid.isdigit():
+        if not pid.isdigit() or pid == own:
             continue
         try:
             maps = Path(f'/proc/{pid}/maps').read_text()
@@ -166,11 +167,17 @@ def _segments_held_by_live_processes() -> set[str]:
 
 
 def clean_shm(before: set[str]) -> list[str]:
-    """Remove segments absent from ``before`` that no live process maps or has open."""
+    """
+    Remove segments absent from ``before`` that no other live process maps or has open.
+
+    Called once the test's subprocesses are reaped and its observer is closed: a segment this
+    process still maps is then a killed subprocess's, which the observer opened to write to it
+    (Fast DDS keeps it mapped until the process exits); unlinking the name leaves the mapping.
+    """
     new = shm_segments() - before
     if not new:
         return []
-    held = _segments_held_by_live_processes()
+    held = _segments_held_by_other_processes()
     removed = []
     for name in sorted(new - held):
         try:
