@@ -56,8 +56,8 @@ def test_ladder_targets(ladder_runs: tuple[CoreRun, CoreRun]) -> None:
 
 
 PID_HOLDS_BETTER = ('the PID tuned by bench/tune_pid.py sits still in one encoder cell during a '
-                    'hold (its valve moves 0.002 V rms); GPC, 20x more gain on the measured '
-                    'angle, dithers across the 0.1 deg quantum: seed 0 gave a steady-state '
+                    'hold (its valve moves 0.002 V rms); GPC, whose answer to one 0.1 deg count '
+                    'is 14x the PID\'s, dithers across the quantum: seed 0 gave a steady-state '
                     'error of 0.035 deg (gpc) vs 0.020 deg (pid), both within the 0.05 deg '
                     'target')
 
