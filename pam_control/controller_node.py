@@ -180,9 +180,7 @@ class MvcControllerNode(Node):
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
             Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS),
             self._diagnostic_names)
-        command = SerializedTemplate.sentinels(1)
-        self._command = SerializedTemplate(Float64(data=command[0]), {'data': command},
-                                           stamped=False)
+        self._command = SerializedTemplate.float64()
 
     # -- laws and parameters -------------------------------------------------------------------
     @staticmethod

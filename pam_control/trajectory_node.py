@@ -127,9 +127,7 @@ class TrajectoryGeneratorNode(Node):
         if self._shape.mode != 'prbs' or self.valve_publisher is not None:
             return
         self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
-        command = SerializedTemplate.sentinels(1)
-        self._command = SerializedTemplate(Float64(data=command[0]), {'data': command},
-                                           stamped=False)
+        self._command = SerializedTemplate.float64()
         self._read_state = JointStateReader()
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS, raw=True)

@@ -110,6 +110,12 @@ class SerializedTemplate:
             else:
                 self._index[name] = (np.array(offsets, dtype=int) - 4) // 8
 
+    @classmethod
+    def float64(cls) -> SerializedTemplate:
+        """Return the template of a ``std_msgs/Float64`` (no stamp): ``fill(data=value)``."""
+        slot = cls.sentinels(1)
+        return cls(Float64(data=slot[0]), {'data': slot}, stamped=False)
+
     @staticmethod
     def sentinels(count: int, group: int = 0) -> list[float]:
         """``count`` distinct doubles no signal takes (~1e300), group ``group`` of a template."""
@@ -227,13 +233,22 @@ def read_message(data: bytes, message_type: type, fast: Callable[[CdrReader], An
     """
     try:
         return fast(CdrReader(data))
-    except (struct.error, UnicodeDecodeError) as err:
+    except (ValueError, struct.error, UnicodeDecodeError) as err:
+        return _not_fast(data, message_type, convert, err)
+
+
+def _not_fast(data: bytes, message_type: type, convert: Callable[[Any], Any],
+              error: Exception) -> Any:
+    """
+    Read what a fast reader could not (``error``: why it could not).
+
+    Another encoding goes to rclpy's deserialiser (``convert`` turns its message into the fast
+    reader's result); malformed little-endian CDR raises ValueError.
+    """
+    if data[:2] == CDR_LE:
         raise ValueError(f'unreadable {message_type.__name__} ({len(data)} bytes): '
-                         f'{err}') from None
-    except ValueError:
-        if data[:2] == CDR_LE:
-            raise
-        return convert(deserialized(data, message_type))
+                         f'{error}') from None
+    return convert(deserialized(data, message_type))
 
 
 def deserialized(data: bytes, message_type: type) -> Any:
@@ -289,18 +304,23 @@ def read_joint_state(data: bytes) -> JointStateData:
     return read_message(data, JointState, _joint_state_fields, JointStateData.from_message)
 
 
+def _float64s_format(offset: int, count: int) -> tuple[str, int]:
+    """``struct`` format of a float64 sequence serialised from byte ``offset``; its end."""
+    pad = -offset & 3
+    layout, offset = f'{pad}xI', offset + pad + 4           # the uint32 count
+    if count:
+        pad = (4 - offset) & 7
+        layout, offset = layout + f'{pad}x{count}d', offset + pad + 8 * count
+    return layout, offset
+
+
 @functools.lru_cache(maxsize=32)
 def _arrays_struct(start: int, counts: tuple[int, ...]) -> struct.Struct:
     """Unpack the float64 sequences of ``counts`` serialised from byte ``start``, counts first."""
     layout, offset = '<', start
     for count in counts:
-        pad = -offset & 3
-        layout += f'{pad}xI'
-        offset += pad + 4
-        if count:
-            pad = (4 - offset) & 7
-            layout += f'{pad}x{count}d'
-            offset += pad + 8 * count
+        part, offset = _float64s_format(offset, count)
+        layout += part
     return struct.Struct(layout)
 
 
@@ -342,8 +362,8 @@ class JointStateReader:
             sec, nanosec, names = _header(reader)
             start = reader.offset
             arrays = reader.float64s(), reader.float64s(), reader.float64s()
-        except (ValueError, struct.error, UnicodeDecodeError):
-            return read_joint_state(data)  # rclpy's deserialiser reads it, or ValueError
+        except (ValueError, struct.error, UnicodeDecodeError) as err:
+            return _not_fast(data, JointState, JointStateData.from_message, err)
         if reader.offset == len(data):     # exactly one message: keep its layout
             counts = tuple(len(array) for array in arrays)
             self._length, self._head, self._names = len(data), data[12:start], names
@@ -427,8 +447,8 @@ class JointTrajectoryReader:
                 positions.append(arrays[0])
                 offsets.append(reader.stamp())      # Duration: int32 sec, uint32 nanosec
                 counts.add(tuple(len(array) for array in arrays))
-        except (ValueError, struct.error, UnicodeDecodeError):
-            return JointTrajectoryData.from_message(deserialized(data, JointTrajectory))
+        except (ValueError, struct.error, UnicodeDecodeError) as err:
+            return _not_fast(data, JointTrajectory, JointTrajectoryData.from_message, err)
         if reader.offset == len(data) and len(counts) == 1:   # one layout for every point
             self._keep(data, start, names, points, counts.pop())
         return JointTrajectoryData(sec, nanosec, names, positions, offsets)
@@ -439,18 +459,12 @@ class JointTrajectoryReader:
         count_at, position_at, seconds_at = [], [], []
         for _ in range(points):
             for number, count in enumerate(counts):
-                pad = -offset & 3
-                layout += f'{pad}xI'
-                offset += pad + 4
+                part, offset = _float64s_format(offset, count)
+                layout += part
                 count_at.append(index)
-                index += 1
                 if number == 0:
-                    position_at.append(index)
-                if count:
-                    pad = (4 - offset) & 7
-                    layout += f'{pad}x{count}d'
-                    offset += pad + 8 * count
-                    index += count
+                    position_at.append(index + 1)
+                index += 1 + count
             pad = -offset & 3
             layout += f'{pad}xiI'
             offset += pad + 8
@@ -487,10 +501,11 @@ def read_labelled_cdr(data: bytes) -> tuple[str | None, tuple[float, ...]]:
 
     ValueError if the bytes are unreadable.
     """
-    return read_message(
-        data, Float64MultiArray, _labelled_fields,
-        lambda message: (message.layout.dim[0].label if message.layout.dim else None,
-                         tuple(message.data)))
+    return read_message(data, Float64MultiArray, _labelled_fields, _labelled_from_message)
+
+
+def _labelled_from_message(message: Float64MultiArray) -> tuple[str | None, tuple[float, ...]]:
+    return (message.layout.dim[0].label if message.layout.dim else None, tuple(message.data))
 
 
 class LabelledArrayReader:
@@ -521,8 +536,8 @@ class LabelledArrayReader:
             label = _labelled_layout(reader)
             start = reader.offset
             values = reader.float64s()
-        except (ValueError, struct.error, UnicodeDecodeError):
-            return read_labelled_cdr(data)  # rclpy's deserialiser reads it, or ValueError
+        except (ValueError, struct.error, UnicodeDecodeError) as err:
+            return _not_fast(data, Float64MultiArray, _labelled_from_message, err)
         if reader.offset == len(data):      # exactly one message: keep its layout
             self._length, self._head, self._label = len(data), data[4:start], label
             self._data, self._count = _arrays_struct(start, (len(values),)), len(values)

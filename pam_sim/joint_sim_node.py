@@ -213,8 +213,7 @@ class JointSimNode(Node):
         pressure = FluidPressure(fluid_pressure=slots[0], variance=0.0)
         pressure.header.frame_id = settings.frame_id
         self._pressure_template = SerializedTemplate(pressure, {'pressure': slots[:1]})
-        self._float64_template = SerializedTemplate(Float64(data=slots[0]),
-                                                    {'data': slots[:1]}, stamped=False)
+        self._float64_template = SerializedTemplate.float64()
 
         low, self._safe_voltage, high = self._config.valve_limits()
         self._valve_range = (low, high)

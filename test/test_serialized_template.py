@@ -251,10 +251,24 @@ def test_unreadable_bytes_are_refused_other_encodings_read(capfd) -> None:
     # malformed little-endian bytes never reach rclpy's C deserialiser, which prints a line to
     # stderr for every message it refuses (unthrottled: a flood at 100 Hz)
     capfd.readouterr()
-    for _ in range(20):
-        with pytest.raises(ValueError):
-            read_joint_state(data[:len(data) - 4])
-    assert capfd.readouterr().err == ''
+    preview = _serialised(trajectory(3))
+    readers = JointStateReader(), JointTrajectoryReader(), LabelledArrayReader()
+    for read, broken in ((read_joint_state, data[:len(data) - 4]),
+                         (readers[0], data[:len(data) - 4]), (readers[1], preview[:-8]),
+                         (readers[2], b'\x00\x01\x00\x00\x05\x00\x00\x00')):
+        with pytest.raises(ValueError, match='unreadable'):
+            read(broken)
+    refused = 0
+    for message in (data, preview):       # a count or length field set far too large
+        for offset in range(12, 64, 4):
+            broken = bytearray(message)
+            broken[offset:offset + 4] = struct.pack('<I', 100_000)
+            read = readers[0] if message is data else readers[1]
+            try:
+                read(bytes(broken))
+            except ValueError:
+                refused += 1
+    assert refused > 4 and capfd.readouterr().err == ''
 
 
 def test_unstamped_and_clock_templates() -> None:
@@ -299,8 +313,7 @@ def _templated(kind: str) -> tuple[SerializedTemplate, Any, dict[str, Any], Any]
         template, values, ordinary = SerializedTemplate(Clock(), {}), {}, Clock()
         ordinary.clock.sec, ordinary.clock.nanosec = divmod(stamp, 10**9)
     elif kind == 'float64':
-        template = SerializedTemplate(Float64(data=slots[0]), {'data': slots[:1]},
-                                      stamped=False)
+        template = SerializedTemplate.float64()
         values, ordinary, stamp = {'data': 6.5}, Float64(data=6.5), None
     else:
         from pam_control.estimator_node import labelled_array
