@@ -241,10 +241,11 @@ class MvcControllerNode(Node):
         return SetParametersResult(successful=True)
 
     # -- inputs --------------------------------------------------------------------------------
-    def _say_once(self, key: str, text: str) -> None:
+    def _say_once(self, key: str, text: str, info: bool = False) -> None:
         if key not in self._said:
             self._said.add(key)
-            self.get_logger().warning(text)
+            logger = self.get_logger()
+            (logger.info if info else logger.warning)(text)
 
     def _on_arx_params(self, data: bytes) -> None:
         try:
@@ -318,10 +319,8 @@ class MvcControllerNode(Node):
         if self._estimate is None and self._file_model is not None:
             # Before the first arx_params (a start, or a restart while the estimator runs on:
             # discovery may take seconds) the model file is the sane start, not 5 V.
-            if 'file-model' not in self._said:
-                self._said.add('file-model')
-                self.get_logger().info(f'no arx_params yet: {self._law_name} runs on the model '
-                                       'file until they arrive')
+            self._say_once('file-model', f'no arx_params yet: {self._law_name} runs on the '
+                           'model file until they arrive', info=True)
             return self._file_model
         return self._estimate
 

@@ -35,8 +35,7 @@ from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
            'LabelledPublisher',
-           'read_labelled_array', 'labelled_values', 'model_to_message', 'model_from_message',
-           'model_from_labelled', 'RESTART_JUMP',
+           'labelled_values', 'model_to_message', 'model_from_labelled', 'RESTART_JUMP',
            'RESTART_SAMPLES', 'JointSample',
            'JointStateFilter', 'main']
 
@@ -135,12 +134,6 @@ class LabelledPublisher:
         return self._publisher.get_subscription_count() > 0
 
 
-def read_labelled_array(message: Float64MultiArray) -> dict[str, float]:
-    """Return the name → value mapping of a labelled array (:class:`ModelError` if bad)."""
-    return labelled_values(message.layout.dim[0].label if message.layout.dim else None,
-                           message.data)
-
-
 def labelled_values(label: str | None, values: Sequence[float]) -> dict[str, float]:
     """
     Return the name → value mapping of ``layout.dim[0].label`` and ``data``.
@@ -162,18 +155,14 @@ def model_to_message(model: ArxModel, with_offset: bool) -> Float64MultiArray:
                           model.parameter_vector(with_offset))
 
 
-def model_from_message(message: Float64MultiArray, template: ArxModel) -> ArxModel:
+def model_from_labelled(values: dict[str, float], template: ArxModel) -> ArxModel:
     """
     Rebuild a model from ``arx_params`` with the structure (d, Δ, Ts, units) of ``template``.
 
-    The orders ``na``, ``nb`` and the presence of ``c`` come from the labels; a label set that is
-    not ``a1..a_na, b1..b_nb[, c]`` in that order, or a non-finite value, raises ModelError.
+    ``values``: the name → value mapping of the message (:func:`labelled_values`). The orders
+    ``na``, ``nb`` and the presence of ``c`` come from the labels; a label set that is not
+    ``a1..a_na, b1..b_nb[, c]`` in that order, or a non-finite value, raises ModelError.
     """
-    return model_from_labelled(read_labelled_array(message), template)
-
-
-def model_from_labelled(values: dict[str, float], template: ArxModel) -> ArxModel:
-    """Rebuild a model from the name → value mapping of ``arx_params`` (see above)."""
     names = list(values)
     na = sum(1 for name in names if name.startswith('a'))
     nb = sum(1 for name in names if name.startswith('b'))
