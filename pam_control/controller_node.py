@@ -244,8 +244,11 @@ class MvcControllerNode(Node):
     def _say_once(self, key: str, text: str, info: bool = False) -> None:
         if key not in self._said:
             self._said.add(key)
-            logger = self.get_logger()
-            (logger.info if info else logger.warning)(text)
+            # two call sites: rclpy fixes a logging call site's severity at its first call
+            if info:
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
 
     def _on_arx_params(self, data: bytes) -> None:
         try:
