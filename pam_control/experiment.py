@@ -225,24 +225,22 @@ class _Logger:
 
     def decode(self) -> None:
         """Decode the labelled arrays received (after the run)."""
-        from rclpy.serialization import deserialize_message
-        from std_msgs.msg import Float64MultiArray
-
+        from pam_sim.cdr import LabelledArrayReader
         from pam_sim.ros_common import Topics
 
         handlers = {Topics.ARX_PARAMS: self._on_params,
                     Topics.CONTROLLER_DIAGNOSTICS: self._on_controller}
         for topic, handler in handlers.items():
+            read = LabelledArrayReader()
             for data in self._raw[topic]:
-                handler(deserialize_message(data, Float64MultiArray))
+                handler(*self._labelled(*read(data)))
         if self._raw[Topics.ESTIMATOR_DIAGNOSTICS]:
-            self._on_estimator(deserialize_message(self._raw[Topics.ESTIMATOR_DIAGNOSTICS][-1],
-                                                   Float64MultiArray))
+            read = LabelledArrayReader()
+            self._on_estimator(*self._labelled(*read(self._raw[Topics.ESTIMATOR_DIAGNOSTICS][-1])))
 
     @staticmethod
-    def _labelled(message: Any) -> tuple[list[str], list[float]]:
-        names = message.layout.dim[0].label.split(',') if message.layout.dim else []
-        return names, list(message.data)
+    def _labelled(label: str | None, values: Sequence[float]) -> tuple[list[str], list[float]]:
+        return (label.split(',') if label is not None else []), list(values)
 
     def _on_state(self, data: bytes) -> None:
         if len(self.times) >= self.samples:
@@ -256,20 +254,17 @@ class _Logger:
         if len(self.times) >= self.samples and not self.done.done():
             self.done.set_result(True)
 
-    def _on_params(self, message: Any) -> None:
-        names, values = self._labelled(message)
+    def _on_params(self, names: list[str], values: list[float]) -> None:
         if not self.parameter_names:
             self.parameter_names = names
         if names == self.parameter_names:
             self.parameters.append(values)
 
-    def _on_controller(self, message: Any) -> None:
-        names, values = self._labelled(message)
+    def _on_controller(self, names: list[str], values: list[float]) -> None:
         if 'fallback' in names and len(values) == len(names):
             self.fallbacks.append(values[names.index('fallback')])
 
-    def _on_estimator(self, message: Any) -> None:
-        names, values = self._labelled(message)
+    def _on_estimator(self, names: list[str], values: list[float]) -> None:
         if len(names) == len(values):
             self.estimator = dict(zip(names, values))
 
