@@ -108,6 +108,7 @@ class RunResult:
     cpu_seconds: float = 0.0
     estimator_diagnostics: dict[str, float] = field(default_factory=dict)
     initial_model: ArxModel | None = None    # None: the nodes' default seed
+    unreadable_messages: dict[str, int] = field(default_factory=dict)   # topic: count skipped
 
     @property
     def speed(self) -> float:
@@ -124,6 +125,7 @@ class RunResult:
             'wall_seconds': round(self.wall_seconds, 3),
             'real_time_factor': round(self.speed, 2),
             'estimator': self.estimator_diagnostics,
+            'unreadable_messages': self.unreadable_messages,
             # the model file's keys: enough to load the same start again
             'initial_model': (None if self.initial_model is None
                               else model_to_parameters(self.initial_model)),
@@ -204,6 +206,9 @@ class _Logger:
         self.parameter_names: list[str] = []
         self.fallbacks: list[float] = []
         self.estimator: dict[str, float] = {}
+        #: Messages no reader could decode, per topic: skipped (a NaN keeps a valve or load
+        #: series aligned with the samples) and reported in metrics.json, never fatal.
+        self.unreadable: dict[str, int] = {}
         # Labelled arrays are kept as CDR bytes during the run and decoded afterwards.
         self._raw: dict[str, list[bytes]] = {Topics.ARX_PARAMS: [],
                                              Topics.CONTROLLER_DIAGNOSTICS: [],
@@ -211,14 +216,16 @@ class _Logger:
         # Every topic as CDR bytes (a Python message costs more than the rest of a callback);
         # the loop's own nodes publish them, in a domain of the run's own.
         self._read_state = JointStateReader()
+        self._state_topic = Topics.JOINT_STATES
         node.create_subscription(JointState, Topics.JOINT_STATES, self._on_state, RELIABLE_QOS,
                                  raw=True)
-        node.create_subscription(Float64, Topics.VALVE_APPLIED,
-                                 lambda data: self.voltages.append(read_float64(data)),
-                                 RELIABLE_QOS, raw=True)
-        node.create_subscription(Float64, Topics.LOAD_TORQUE,
-                                 lambda data: self.loads.append(read_float64(data)),
-                                 RELIABLE_QOS, raw=True)
+        for topic, series in ((Topics.VALVE_APPLIED, self.voltages),
+                              (Topics.LOAD_TORQUE, self.loads)):
+            node.create_subscription(
+                Float64, topic,
+                lambda data, topic=topic, series=series: series.append(
+                    self._read(topic, read_float64, data, math.nan)),
+                RELIABLE_QOS, raw=True)
         for topic, store in self._raw.items():
             node.create_subscription(Float64MultiArray, topic, store.append, RELIABLE_QOS,
                                      raw=True)
@@ -233,10 +240,23 @@ class _Logger:
         for topic, handler in handlers.items():
             read = LabelledArrayReader()
             for data in self._raw[topic]:
-                handler(*self._labelled(*read(data)))
-        if self._raw[Topics.ESTIMATOR_DIAGNOSTICS]:
-            read = LabelledArrayReader()
-            self._on_estimator(*self._labelled(*read(self._raw[Topics.ESTIMATOR_DIAGNOSTICS][-1])))
+                labelled = self._read(topic, read, data, None)
+                if labelled is not None:
+                    handler(*self._labelled(*labelled))
+        read = LabelledArrayReader()
+        for data in reversed(self._raw[Topics.ESTIMATOR_DIAGNOSTICS]):
+            labelled = self._read(Topics.ESTIMATOR_DIAGNOSTICS, read, data, None)
+            if labelled is not None:
+                self._on_estimator(*self._labelled(*labelled))
+                break
+
+    def _read(self, topic: str, read: Callable[[bytes], Any], data: bytes, unreadable: Any) -> Any:
+        """``read(data)``, or ``unreadable`` (counted for ``topic``) if it cannot be decoded."""
+        try:
+            return read(data)
+        except ValueError:
+            self.unreadable[topic] = self.unreadable.get(topic, 0) + 1
+            return unreadable
 
     @staticmethod
     def _labelled(label: str | None, values: Sequence[float]) -> tuple[list[str], list[float]]:
@@ -245,7 +265,9 @@ class _Logger:
     def _on_state(self, data: bytes) -> None:
         if len(self.times) >= self.samples:
             return
-        message = self._read_state(data)
+        message = self._read(self._state_topic, self._read_state, data, None)
+        if message is None:
+            return
         self.times.append((message.sec * 1_000_000_000 + message.nanosec) / 1e9)
         self.angles.append(message.position[0] if message.position else math.nan)
         if self.progress is not None and len(self.times) % self.progress_every == 1 and \
@@ -506,7 +528,8 @@ def _result(scenario: Scenario, law: str, logger: _Logger, bag: Path | None,
         fallback_used=bool(np.any(fallbacks > 0.5)),
         fallback_fraction=float(np.mean(fallbacks > 0.5)) if fallbacks.size else 0.0,
         bag=bag, wall_seconds=wall,
-        estimator_diagnostics={k: v for k, v in logger.estimator.items() if k in keep})
+        estimator_diagnostics={k: v for k, v in logger.estimator.items() if k in keep},
+        unreadable_messages=dict(logger.unreadable))
 
 
 def run_title(result: RunResult) -> str:

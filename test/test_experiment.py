@@ -218,3 +218,40 @@ def test_signal_stops_cleanly_with_a_complete_bag(tmp_path, ros_subprocess_env, 
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts['/joint_states'] > 10
     assert not (output / 'metrics.json').exists()
+
+
+def test_logger_skips_and_counts_unreadable_messages(ros_context, spin_nodes, wait_until):
+    """Bytes no reader can decode neither end the run's logging nor shift its series."""
+    from rclpy.node import Node
+    from rclpy.task import Future
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    from pam_control.experiment import _Logger
+    from pam_sim.ros_common import RELIABLE_QOS, Topics
+
+    listener = Node('experiment_logger', context=ros_context)
+    talker = Node('garbage_talker', context=ros_context)
+    logger = _Logger(listener, samples=2, done=Future())
+    publishers = {topic: talker.create_publisher(kind, topic, RELIABLE_QOS) for topic, kind in (
+        (Topics.JOINT_STATES, JointState), (Topics.VALVE_APPLIED, Float64),
+        (Topics.ARX_PARAMS, Float64MultiArray))}
+    spin_nodes(listener, talker)
+    assert wait_until(lambda: all(p.get_subscription_count() for p in publishers.values()))
+    garbage = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # little-endian CDR, a count far too large
+    state = JointState(name=['pam_joint'], position=[0.25])
+    state.header.stamp.sec = 7
+    for message in (state, garbage, state):
+        publishers[Topics.JOINT_STATES].publish(message)
+    for message in (Float64(data=5.5), garbage, Float64(data=4.5)):
+        publishers[Topics.VALVE_APPLIED].publish(message)
+    publishers[Topics.ARX_PARAMS].publish(garbage)
+    assert wait_until(lambda: len(logger.voltages) == 3 and len(logger._raw[Topics.ARX_PARAMS]))
+    assert wait_until(logger.done.done)
+    logger.decode()
+    assert logger.times == [7.0, 7.0] and logger.angles == [0.25, 0.25]
+    assert logger.voltages[0] == 5.5 and math.isnan(logger.voltages[1])
+    assert logger.voltages[2] == 4.5
+    assert logger.parameters == []
+    assert logger.unreadable == {Topics.JOINT_STATES: 1, Topics.VALVE_APPLIED: 1,
+                                 Topics.ARX_PARAMS: 1}
