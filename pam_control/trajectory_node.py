@@ -176,7 +176,7 @@ class TrajectoryGeneratorNode(Node):
             self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
             return
         t = (message.sec * 1_000_000_000 + message.nanosec) / 1e9
-        self.valve_publisher.publish(self._command.fill(data=float(self.excitation.voltage(t))))
+        self.valve_publisher.publish(self._command.fill(data=self.excitation.voltage(t)))
 
     def _replaced(self, parameters: list[Parameter]) -> TrajectoryConfig:
         names = {f.name for f in dataclasses.fields(TrajectoryConfig)}

@@ -470,7 +470,7 @@ class JointSimNode(Node):
 
     # -- messages --------------------------------------------------------------------------
     def _publish_applied(self) -> None:
-        self._applied_pub.publish(self._float64_template.fill(data=float(self.applied_voltage)))
+        self._applied_pub.publish(self._float64_template.fill(data=self.applied_voltage))
 
     def _publish_state(self) -> None:
         m = self.measurement
@@ -486,9 +486,9 @@ class JointSimNode(Node):
         for publisher, value in ((self._agonist_pub, m.pressure_agonist),
                                  (self._antagonist_pub, m.pressure_antagonist)):
             if publisher.get_subscription_count():
-                publisher.publish(self._pressure_template.fill(nanoseconds, pressure=float(value)))
+                publisher.publish(self._pressure_template.fill(nanoseconds, pressure=value))
         if self._load_pub.get_subscription_count():
-            self._load_pub.publish(self._float64_template.fill(data=float(m.load_torque)))
+            self._load_pub.publish(self._float64_template.fill(data=m.load_torque))
 
     def destroy_node(self) -> None:
         """Log the counters, then destroy the node."""
