@@ -16,8 +16,11 @@ Shapes (paper §7, Figures 10–15):
   held before the first and after the last point.
 * ``prbs`` — no position reference (the reference holds ``offset``); the valve is driven open
   loop by :class:`PrbsExcitation`, ``prbs_offset ± prbs_amplitude`` in bits of ``prbs_bit_time``
-  from a maximal-length linear feedback shift register (DESIGN.md: ±0.2 V with 50 ms bits excites
-  this plant far better than one-sample bits).
+  from a maximal-length linear feedback shift register. The default, ±0.2 V in 60 ms bits, is
+  what the project identifies with (40 s of it: ``params/scenarios/prbs_identification.yaml``,
+  :func:`pam_control.core_loop.identify_integrator_model`); DESIGN.md's 50 ms bits excite the
+  plant far better than one-sample bits, 60 ms bits add the low-frequency excitation that finds
+  the ringing mode of a heavy, stiff-friction plant (docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -90,7 +93,7 @@ class TrajectoryConfig:
         'V', 'PRBS centre voltage (5 V = valve closed centre)', 0.0, 10.0))
     prbs_amplitude: float = field(default=0.2, metadata=spec(
         'V', 'PRBS amplitude: the valve gets offset +- amplitude', 0.0, 5.0))
-    prbs_bit_time: float = field(default=0.05, metadata=spec(
+    prbs_bit_time: float = field(default=0.06, metadata=spec(
         's', 'PRBS bit duration', 1e-4, 10.0))
     prbs_register_length: int = field(default=10, metadata=spec(
         'bits', 'LFSR register length n (period 2^n - 1 bits)', 2, 16))

@@ -24,6 +24,6 @@ trajectory_generator:
     position_max: 1.0
     prbs_offset: 5.0             # valve centre [V]
     prbs_amplitude: 0.2          # +-0.2 V (DESIGN.md) [V]
-    prbs_bit_time: 0.05          # 50 ms bits [s]
+    prbs_bit_time: 0.06          # 60 ms bits, as identification runs use [s]
     prbs_register_length: 10     # LFSR length n: period 2^n - 1 bits
     prbs_seed: 1                 # initial LFSR state selector

@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from pam_control.trajectory import (LFSR_TAPS, PrbsExcitation, TrajectoryConfig,
                                     TrajectoryError, lfsr_sequence, make_trajectory,
                                     preview_times)
 
 TS = 0.01
+PARAMS = Path(__file__).resolve().parents[1] / 'params'
 
 
 def test_ladder_steps_at_5_10_15_s():
@@ -95,15 +100,36 @@ def test_prbs_bit_time_amplitude_and_determinism():
     t = np.arange(0, 2000) * TS
     u = PrbsExcitation(config).voltage(t)
     np.testing.assert_allclose(np.unique(u), [4.8, 5.2])
-    # constant within each 50 ms bit (5 samples), changes only at bit boundaries
+    # constant within each bit (60 ms: 6 samples), changes only at bit boundaries
+    samples_per_bit = round(config.prbs_bit_time / TS)
     changes = np.flatnonzero(np.diff(u) != 0) + 1
-    assert np.all(changes % 5 == 0) and len(changes) > 100
+    assert np.all(changes % samples_per_bit == 0) and len(changes) > 100
     assert abs(np.mean(u) - 5.0) < 0.02
     np.testing.assert_array_equal(u, PrbsExcitation(config).voltage(t))
     other = PrbsExcitation(replace(config, prbs_seed=8)).voltage(t)
     assert np.any(other != u)
     single = PrbsExcitation(replace(config, prbs_bit_time=TS)).voltage(t)
     assert np.mean(np.diff(single) != 0) > 0.4
+
+
+def test_defaults_are_the_params_file_and_the_identification_run():
+    """The shipped params file states every default; the PRBS is the one identification uses."""
+    from pam_control.core_loop import identify_integrator_model
+
+    config = TrajectoryConfig()
+    shipped = yaml.safe_load((PARAMS / 'trajectory_generator.yaml').read_text())[
+        'trajectory_generator']['ros__parameters']
+    for config_field in dataclasses.fields(TrajectoryConfig):
+        default = getattr(config, config_field.name)
+        assert shipped[config_field.name] == (
+            default if isinstance(default, str) else pytest.approx(default, abs=1e-6)), \
+            config_field.name
+    run = yaml.safe_load((PARAMS / 'scenarios' / 'prbs_identification.yaml').read_text())[
+        'scenario']['trajectory']
+    core = inspect.signature(identify_integrator_model).parameters
+    assert config.prbs_bit_time == run['prbs_bit_time'] == core['bit_time'].default == 0.06
+    assert config.prbs_amplitude == run['prbs_amplitude'] == core['amplitude'].default
+    assert config.prbs_offset == run['prbs_offset']
 
 
 def test_prbs_amplitude_clipped_to_valve_range():
