@@ -205,11 +205,6 @@ class PamJointParams:
         g = self.heat_capacity_ratio
         return math.sqrt(g * (2.0 / (g + 1.0)) ** ((g + 1.0) / (g - 1.0)))
 
-    def muscle_force(self, gauge_pressure: float, contraction: float) -> float:
-        """Tondu–Lopez force ``π r0² p_g [a(1 - kε)² - b]`` [N], zero beyond full contraction."""
-        shape = self.tondu_a * (1.0 - self.braid_correction * contraction) ** 2 - self.tondu_b
-        return math.pi * self.muscle_radius ** 2 * gauge_pressure * max(shape, 0.0)
-
     def numeric_field_names(self) -> tuple[str, ...]:
         """Fields a :class:`~pam_sim.disturbances.ParameterChange` may set during a run."""
         return tuple(f.name for f in dataclasses.fields(self)
