@@ -28,6 +28,8 @@ The ``/**`` wildcard makes the same file load into ``mrls_estimator`` and ``mvc_
 
 from __future__ import annotations
 
+import math
+import numbers
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -80,8 +82,8 @@ def model_from_parameters(params: Mapping[str, Any]) -> ArxModel:
         covariance = flat_array.reshape(n, n)
     return ArxModel(
         a=tuple(a), b=tuple(b),
-        delay=int(params.get('delay', 0)),
-        integrator=bool(params.get('integrator', False)),
+        delay=_delay(params.get('delay', 0)),
+        integrator=_integrator(params.get('integrator', False)),
         offset=float(params.get('offset', 0.0)),
         sample_time=float(params.get('sample_time', 0.01)),
         input_offset=float(params.get('input_offset', 5.0)),
@@ -89,6 +91,21 @@ def model_from_parameters(params: Mapping[str, Any]) -> ArxModel:
         covariance=covariance,
         noise_variance=params.get('noise_variance'),
     )
+
+
+def _delay(value: Any) -> int:
+    """``model.delay`` as an int: a whole number of samples >= 0 (``2.0`` too), never rounded."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not (
+            math.isfinite(value) and float(value).is_integer() and value >= 0):
+        raise ModelError(f'model.delay must be a whole number of samples >= 0, got {value!r}')
+    return int(value)
+
+
+def _integrator(value: Any) -> bool:
+    """``model.integrator`` as a bool: YAML ``true``/``false`` only, not a string or a number."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ModelError(f'model.integrator must be true or false, got {value!r}')
+    return bool(value)
 
 
 def save_model(path: Path | str, model: ArxModel, comment: str = '') -> None:

@@ -49,3 +49,33 @@ def test_noise_variance_follows_the_output_unit() -> None:
 def test_bad_noise_variance_is_refused(value: object) -> None:
     with pytest.raises(ModelError, match='noise_variance'):
         model_from_parameters({'a': [-0.5], 'b': [0.1], 'noise_variance': value})
+
+
+@pytest.mark.parametrize('value', [1.9, 0.5, -1, float('nan'), '2', True])
+def test_non_integral_or_negative_delay_is_refused_not_truncated(value: object) -> None:
+    with pytest.raises(ModelError, match=r'^model\.delay must be a whole number'):
+        model_from_parameters({'a': [-0.5], 'b': [0.1], 'delay': value})
+
+
+@pytest.mark.parametrize('value', [2, 2.0, np.int64(2)])
+def test_a_whole_delay_is_read_as_that_int(value: object) -> None:
+    model = model_from_parameters({'a': [-0.5], 'b': [0.1], 'delay': value})
+    assert model.delay == 2 and isinstance(model.delay, int)
+
+
+@pytest.mark.parametrize('value', ['false', 'true', 0, 1, None])
+def test_non_bool_integrator_is_refused(value: object) -> None:
+    with pytest.raises(ModelError, match=r'^model\.integrator must be true or false'):
+        model_from_parameters({'a': [-0.5], 'b': [0.1], 'integrator': value})
+
+
+def test_a_quoted_false_in_a_file_is_one_clear_error(tmp_path) -> None:
+    """``integrator: 'false'`` (a string, truthy) is refused, not read as an integrator model."""
+    path = tmp_path / 'model.yaml'
+    save_model(path, MODEL)
+    path.write_text(path.read_text().replace('integrator: true', "integrator: 'false'"))
+    with pytest.raises(ModelError) as refused:
+        load_model(path)
+    assert str(refused.value) == "model.integrator must be true or false, got 'false'"
+    path.write_text(path.read_text().replace("integrator: 'false'", 'integrator: false'))
+    assert load_model(path).integrator is False
