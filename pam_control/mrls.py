@@ -101,7 +101,7 @@ class EstimatorDiagnostics:
     """What the estimator did so far (published on ``mrls_diagnostics``)."""
 
     prediction_error: float     # output unit of the model (rad by default)
-    forgetting: float           # φ (adaptive) or λ (fixed) or 1
+    forgetting: float           # φ for the next update (adaptive, eq. 17) or λ (fixed) or 1
     covariance_trace: float
     lambda_: float              # λ_k of eq. 20
     nu: float                   # ν_k of eq. 18
@@ -134,31 +134,38 @@ class MrlsEstimator:
     ``Δy`` in place of ``y`` (the regression of ``A Δy = q^-d B u + c``).
 
     Adaptive directional forgetting (Kulhavý 1987) in the form of Bobál, Böhm, Fessl, Macháček,
-    *Digital Self-tuning Controllers*, Springer 2005, §3.3, in the order of its STCSL toolbox
-    (``sid.m``), which is the paper's eqs. 13–20 with its typos fixed: with
-    ``ê = y_k − Θᵀ_{k−1} Φ_k`` and ``ξ = Φᵀ_k C_{k−1} Φ_k`` (eq. 14),
+    *Digital Self-tuning Controllers*, Springer 2005, §3.3, in the order of its listing 3.3
+    (``identdf``): the forgetting factor of a step is the one computed at the end of the step
+    before, from that step's ``ξ``, ``ν`` and ``η`` — the paper's subscripts ``k−1`` in eq. 17
+    and ``λ_k`` in eq. 19. With ``ê = y_k − Θᵀ_{k−1} Φ_k`` and ``ξ = Φᵀ_k C_{k−1} Φ_k``
+    (eq. 14),
 
     .. math::
 
         Θ_k = Θ_{k−1} + \frac{C_{k−1} Φ_k}{1 + ξ} ê                                (13)
 
-        η = ê² / λ_{k−1}                                                          (19)
-
-        φ_k = 1 / \{1 + (1 + ρ) [\ln(1 + ξ) + ((ν_{k−1} + 1) η / (1 + ξ + η) − 1)
-        ξ / (1 + ξ)]\}                                                            (17)
-
         ε = φ_k − \frac{1 − φ_k}{ξ}                                               (16)
 
         C_k = C_{k−1} − \frac{C_{k−1} Φ Φᵀ C_{k−1}}{ε^{-1} + ξ}                   (15)
 
-        ν_k = φ_k (ν_{k−1} + 1), \quad λ_k = φ_k (λ_{k−1} + ê² / (1 + ξ))         (18, 20)
+        λ_k = φ_k (λ_{k−1} + ê² / (1 + ξ)), \quad ν_k = φ_k (ν_{k−1} + 1)         (20, 18)
 
-    (the paper's ``ξ_{k−1}`` in eqs. 16–17 is this ``ξ``, computed with ``C_{k−1}``).
-    When ``ξ = 0`` (a zero regressor) eqs. 15–20 are skipped. Eq. 15 is evaluated as
-    ``C − ε/(φ(1 + ξ)) CΦΦᵀC`` (the same value, since ``(ε^{-1} + ξ) ε = φ(1 + ξ)``), which
-    needs no division by ``ε`` and keeps ``C`` positive definite for ``φ > 0``. ``C`` stays
-    exactly symmetric because it is only changed by symmetric rank-one terms and scalings;
-    its trace is capped at ``max_covariance_trace``.
+        η = ê² / λ_k                                                              (19)
+
+        φ_{k+1} = 1 / \{1 + (1 + ρ) [\ln(1 + ξ) + ((ν_k + 1) η / (1 + ξ + η) − 1)
+        ξ / (1 + ξ)]\}                                                            (17)
+
+    with ``φ_1 = phi0``. Eq. 16 takes this step's ``ξ`` (the direction ``Φ_k`` that ``C`` is
+    updated along), as the listing does; eq. 17 is the paper's (and the book's eq. 3.47) form,
+    not the variant of the STCSL toolbox's ``sid.m``. Ordered this way the estimate re-converges
+    after an abrupt change of the plant about ten times sooner than with ``φ`` computed from
+    the current error and used at once (test_mrls).
+
+    When ``ξ = 0`` (a zero regressor, nothing to learn) the sample is skipped. Eq. 15 is
+    evaluated as ``C − ε/(φ(1 + ξ)) CΦΦᵀC`` (the same value, since
+    ``(ε^{-1} + ξ) ε = φ(1 + ξ)``), which needs no division by ``ε`` and keeps ``C`` positive
+    definite for ``φ > 0``. ``C`` stays exactly symmetric because it is only changed by
+    symmetric rank-one terms and scalings; its trace is capped at ``max_covariance_trace``.
 
     :attr:`model` reports ``covariance = σ² C`` with ``noise_variance = σ²``, the ``σ²`` the
     start covariance was divided by (the initial model's ``noise_variance``, else
@@ -357,22 +364,22 @@ class MrlsEstimator:
         xi = float(phi @ c_phi)
         if not xi >= 0.0 or not math.isfinite(xi):
             return self._reset_to_good()
+        if xi == 0.0:             # Φ carries nothing C can learn from: θ, C and φ stay (eq. 16)
+            return False
         mode = self.config.forgetting
         if mode == 'adaptive':
             new_theta = theta + c_phi * (error / (1.0 + xi))             # eq. 13
-            if xi > 0.0:
-                eta = error * error / self._lambda                       # eq. 19
-                nu = self._nu
-                phi_f = 1.0 / (1.0 + (1.0 + self.config.rho) * (         # eq. 17
-                    math.log1p(xi) + ((nu + 1.0) * eta / (1.0 + xi + eta) - 1.0)
-                    * xi / (1.0 + xi)))
-                epsilon = phi_f - (1.0 - phi_f) / xi                     # eq. 16
-                gain = epsilon / (phi_f * (1.0 + xi))                    # 1 / (1/ε + ξ), eq. 15
-                covariance = covariance - gain * np.outer(c_phi, c_phi)
-                self._trace -= gain * float(c_phi @ c_phi)
-                self._lambda = phi_f * (self._lambda + error * error / (1.0 + xi))  # eq. 20
-                self._nu = phi_f * (nu + 1.0)                            # eq. 18
-                self._phi_f = phi_f
+            phi_f = self._phi_f                                          # φ_k, from step k-1
+            epsilon = phi_f - (1.0 - phi_f) / xi                         # eq. 16
+            gain = epsilon / (phi_f * (1.0 + xi))                        # 1/(1/ε + ξ), eq. 15
+            covariance = covariance - gain * np.outer(c_phi, c_phi)
+            self._trace -= gain * float(c_phi @ c_phi)
+            self._lambda = phi_f * (self._lambda + error * error / (1.0 + xi))   # eq. 20
+            nu = self._nu = phi_f * (self._nu + 1.0)                     # eq. 18
+            eta = error * error / self._lambda                           # eq. 19
+            self._phi_f = 1.0 / (1.0 + (1.0 + self.config.rho) * (       # eq. 17: φ_{k+1}
+                math.log1p(xi) + ((nu + 1.0) * eta / (1.0 + xi + eta) - 1.0)
+                * xi / (1.0 + xi)))
         else:
             lam = self.config.forgetting_factor if mode == 'fixed' else 1.0
             new_theta = theta + c_phi * (error / (lam + xi))             # eq. 11

@@ -88,8 +88,47 @@ def test_adaptive_forgetting_reconverges_faster_than_none() -> None:
         within = np.flatnonzero(err > 0.02)
         errors[forgetting] = (within[-1] + 1) if within.size else 0
         assert np.all(np.isfinite(history))
-    assert errors['adaptive'] < 300, errors
+    assert errors['adaptive'] < 30, errors      # the listing's order: 7 samples (was 73)
     assert errors['none'] > 3 * errors['adaptive'], errors
+
+
+def listing_3_3(u, y, theta, covariance, rho, phi, lambda_, nu):
+    """Bobál et al. (2005) listing 3.3's recursion for a 2nd-order ARX model, step by step."""
+    steps = []
+    for k in range(2, len(y)):
+        d = np.array([-y[k - 1], -y[k - 2], u[k - 1], u[k - 2]])
+        error = y[k] - theta @ d
+        xi = d @ covariance @ d
+        theta = theta + covariance @ d / (1 + xi) * error
+        epsilon = phi - (1 - phi) / xi
+        covariance = covariance - np.outer(covariance @ d, d @ covariance) / (1 / epsilon + xi)
+        lambda_ = phi * (lambda_ + error ** 2 / (1 + xi))
+        nu = phi * (nu + 1)
+        eta = error ** 2 / lambda_
+        phi = 1 / (1 + (1 + rho) * (math.log(1 + xi) + ((nu + 1) * eta / (1 + xi + eta) - 1)
+                                    * xi / (1 + xi)))
+        steps.append((theta, phi))
+    return steps
+
+
+def test_adaptive_forgetting_follows_the_listing_step_by_step() -> None:
+    """Eqs. 13–20 in the book's order: φ of step k comes from step k−1, η uses λ_k."""
+    rng = np.random.default_rng(4)
+    u = prbs(200, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    config = MrlsConfig(dead_zone=0.0, covariance_scale=1.0, initial_covariance=1e3,
+                        max_prediction_error=100.0, project_gain_sign=False,
+                        max_pole_radius=2.0)         # no outlier test, no projection
+    estimator = MrlsEstimator(start_model(), config)
+    expected = listing_3_3(u, y, np.array(start_model().a + start_model().b),
+                           1e3 * np.eye(4), config.rho, config.phi0, config.lambda0, config.nu0)
+    for k in (0, 1):                 # fill the regressor (the listing starts from a full d)
+        assert not estimator.update(float(y[k]), float(u[k - 1]) + 5.0)
+    for k in range(2, len(y)):
+        estimator.update(float(y[k]), float(u[k - 1]) + 5.0)
+        theta, phi = expected[k - 2]
+        np.testing.assert_allclose(estimator.theta, theta, rtol=1e-9, atol=1e-12)
+        assert estimator.diagnostics.forgetting == pytest.approx(phi, rel=1e-9)
 
 
 @pytest.mark.parametrize('forgetting, tolerance', [('none', 2e-3), ('adaptive', 0.03)])
@@ -130,7 +169,7 @@ def test_zero_regressor_skips_covariance_update() -> None:
     before = estimator.covariance
     for _ in range(5):
         estimator.update(0.0, 5.0)
-    estimator.update(1.0, 5.0)   # error 1 with a zero regressor
+    assert not estimator.update(1.0, 5.0)   # error 1 with a zero regressor: θ unchanged
     assert np.all(np.isfinite(estimator.theta))
     np.testing.assert_array_equal(estimator.covariance, before)
     assert math.isfinite(estimator.diagnostics.forgetting)
