@@ -116,6 +116,7 @@ class PidLaw:
         r0 = float(reference[0])
         error = r0 - y
         if not math.isfinite(error):
+            self._differentiated_last = math.nan     # no derivative across the missing sample
             self.diagnostics = ControllerDiagnostics(error, c.output_offset, False, False,
                                                      self.name)
             return saturate(c.output_offset, c.u_min, c.u_max)
@@ -131,6 +132,7 @@ class PidLaw:
             if abs(increment) <= c.feedforward_step_threshold:
                 raw += c.velocity_feedforward * increment / ts
         u = saturate(raw, c.u_min, c.u_max)
-        self._integral += ts * (c.ki * error + (u - raw) / self._tt)
+        if c.ki:        # as control_toolbox: no integral, nothing to unwind (it would wind up)
+            self._integral += ts * (c.ki * error + (u - raw) / self._tt)
         self.diagnostics = ControllerDiagnostics(error, raw, u != raw, False, self.name)
         return u

@@ -139,3 +139,22 @@ def test_nonfinite_measurement_holds_the_centre() -> None:
     law = make_law('pid')
     assert law.compute(math.nan, np.zeros(2), None) == 5.0
     assert math.isfinite(law.compute(0.01, np.zeros(2), None))
+
+
+def test_no_integral_means_nothing_to_unwind() -> None:
+    """ki = 0 with a tracking time constant: saturation must not build a hidden integral."""
+    law = make_law('pid', kp=100.0, ki=0.0, kd=0.0, velocity_feedforward=0.0,
+                   tracking_time_constant=0.1)
+    for _ in range(200):                            # far from the set-point: 10 V rail
+        assert law.compute(0.0, np.full(2, 1.0), None) == 10.0
+    assert law.compute(0.0, np.zeros(2), None) == pytest.approx(5.0)   # P-only at zero error
+
+
+def test_derivative_skips_a_missing_sample() -> None:
+    """After a NaN, the next derivative is not the change over two periods divided by one."""
+    law = make_law('pid', kp=0.0, ki=0.0, kd=1.0, derivative_filter=0.0,
+                   velocity_feedforward=0.0)
+    law.compute(0.0, np.zeros(2), None)
+    law.compute(math.nan, np.zeros(2), None)
+    assert law.compute(0.01, np.zeros(2), None) == pytest.approx(5.0)   # no derivative yet
+    assert law.compute(0.02, np.zeros(2), None) == pytest.approx(5.0 - 1.0)   # -kd Δy / Ts
