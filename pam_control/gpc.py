@@ -151,6 +151,7 @@ class GpcLaw:
     def reset(self) -> None:
         """Forget the filtered history and the last move (the next call starts at rest)."""
         self._y_f: list[float] | None = None
+        self._y_seen = math.nan                        # the last finite reading [rad]
         self._deviation: list[float] | None = None    # s(t-1) .. s(t-n): shaped - r
         self._r_last = math.nan
         self._du_f: list[float] = []
@@ -219,6 +220,7 @@ class GpcLaw:
             self._du_f += [0.0] * (self._n_u - len(self._du_f))
 
     def _advance(self, y: float) -> None:
+        self._y_seen = y
         t = self._t
         if self._y_f is None:
             steady = y / (1.0 + sum(t))
@@ -253,6 +255,8 @@ class GpcLaw:
         c = self.config
         r0 = float(reference[0])
         if not math.isfinite(y):
+            if self._y_f is not None:     # the last reading stands in: the history stays aligned
+                self._advance(self._y_seen)
             self.diagnostics = ControllerDiagnostics(r0 - y, self._u_last, False, False,
                                                      self.name, model_ready=model is not None)
             self._u_before = self._u_last

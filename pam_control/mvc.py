@@ -67,7 +67,7 @@ class MvcLaw:
     Notes
     -----
     With ``C = 1`` (an ARX process) the law of eqs. 22, 27–29 is, for ``d = 0``,
-    ``R = B/b0``, ``S = q(1 - A)/b0``, ``T = 1/b0``: ``B u(k) = q(A - 1)(-y(k)) + r(k+1)``, so
+    ``R = B/b0``, ``S = q(1 - A)/b0``, ``T = 1/b0``: ``B u(k) = q(A - 1) y(k) + r(k+1)``, so
     that ``y(k+1) = r(k+1)`` (eq. 30). For ``d > 0`` the same choice ``P_d = B/b0`` in eq. 25
     with ``1 = E A + q^{-d-1} F`` (``E`` of degree ``d``) gives ``R = E B/b0``, ``S = F/b0``:
     the ``d+1``-step predictor ``y(k+d+1) = F y(k) + E B u(k) + E(1) c`` set equal to
@@ -131,6 +131,8 @@ class MvcLaw:
             u = self._fallback.compute(y, reference, None)
             if math.isfinite(y):
                 self._push(self._y_hist, y)
+            elif self._y_hist:        # a missing reading: the last one, so y and u stay aligned
+                self._push(self._y_hist, self._y_hist[0])
             self._push(self._u_hist, u)
             self.diagnostics = ControllerDiagnostics(r0 - y, u, False, False, self.name,
                                                      model_ready=False)

@@ -191,3 +191,16 @@ def test_prepare_ahead_changes_nothing_but_when(name: str) -> None:
         y = 0.001 * k
         ahead.prepare(model)
         assert ahead.compute(y, reference, model) == alone.compute(y, reference, model)
+
+
+def test_a_missing_reading_keeps_the_move_history_aligned() -> None:
+    """With T = 1 the filtered Δu history is the applied moves, a NaN sample included."""
+    law = make_law('gpc', observer=())
+    reference = np.full(21, 0.2)
+    outputs = [law.compute(y, reference, PAM_LIKE) for y in (0.0, 0.01, 0.03)]
+    outputs.append(law.compute(math.nan, reference, PAM_LIKE))    # held: the last output
+    outputs.append(law.compute(0.06, reference, PAM_LIKE))
+    assert outputs[3] == outputs[2]
+    moves = np.diff(outputs)[::-1]        # newest first; the newest enters at the next sample
+    assert len(law._du_f) == 3 and moves[2] != 0.0      # the move before the missing one
+    np.testing.assert_allclose(law._du_f, moves[1:4], atol=1e-12)

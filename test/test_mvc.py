@@ -103,3 +103,13 @@ def test_holds_centre_without_model_and_bad_config_refused() -> None:
     assert not law.diagnostics.model_ready
     with pytest.raises(ConfigError, match='zero_margin'):
         make_law('mvc', zero_margin=0.9)
+
+
+def test_a_missing_reading_keeps_y_and_u_aligned() -> None:
+    """y(k) and u(k) enter eq. 22's sums as pairs: a NaN reading holds the last one."""
+    law = make_law('mvc')
+    reference = np.full(3, 0.1)
+    for y in (0.0, 0.01, float('nan'), 0.03):
+        law.compute(y, reference, MINIMUM_PHASE)
+    assert len(law._y_hist) == len(law._u_hist) == 4
+    assert law._y_hist[1] == law._y_hist[2] == 0.01     # the held reading
