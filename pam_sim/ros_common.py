@@ -7,9 +7,11 @@ the algorithms import neither.
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import gc
 import inspect
+import math
 import os
 import sys
 import tempfile
@@ -30,7 +32,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_
 from pam_sim.parameters import check_value
 
 __all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_config',
-           'refuse_invalid', 'run_node', 'spin_events', 'Topics']
+           'range_text', 'refuse_invalid', 'run_node', 'spin_events', 'Topics']
 
 
 class Topics:
@@ -73,30 +75,88 @@ def prepare_ros_environment(isolate_domain: bool = False) -> None:
         os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 90)
 
 
-def _descriptor(name: str, value: Any, meta: dict[str, Any]) -> ParameterDescriptor:
+#: Bounds of an IntegerRange standing for "no bound" (the int64 limits of the message).
+_INT64_MIN, _INT64_MAX = -2 ** 63, 2 ** 63 - 1
+
+
+def _number(value: float) -> str:
+    """A bound written exactly (``repr``: 0.0001, 3600.0, 3.141592653589793, 2147483647)."""
+    return repr(value) if isinstance(value, int) else repr(float(value))
+
+
+def range_text(meta: dict[str, Any]) -> str:
+    """
+    Say the range of a spec as :func:`~pam_sim.parameters.check_value` enforces it.
+
+    For example ``'> 0.0 s and <= 3600.0 s'`` or ``'>= 0.5'``; ``''`` when the spec has no
+    bound.
+    """
+    unit = meta.get('unit', '')
+    suffix = f' {unit}' if unit else ''
+    low, high = meta.get('minimum'), meta.get('maximum')
+    parts = []
+    if low is not None:
+        parts.append(f'{">" if meta.get("exclusive_minimum") else ">="} {_number(low)}{suffix}')
+    if high is not None:
+        parts.append(f'<= {_number(high)}{suffix}')
+    return ' and '.join(parts)
+
+
+def _descriptor(name: str, value: Any, meta: dict[str, Any],
+                read_only: bool = False) -> ParameterDescriptor:
+    """
+    Build the descriptor ``ros2 param describe`` shows for a spec'd field.
+
+    Every bounded number gets its range as ``additional_constraints`` text; an int also as an
+    ``IntegerRange``, a float as a ``FloatingPointRange`` where that states the spec exactly
+    (a missing bound is ±inf), not for an exclusive minimum (a range includes its ends).
+    ``refuse_invalid`` enforces the spec either way.
+    """
     unit = meta.get('unit', '')
     text = meta.get('description', '') + (f' [{unit}]' if unit else '')
     if meta.get('choices'):
         text += f' (one of: {", ".join(meta["choices"])})'
-    descriptor = ParameterDescriptor(name=name, description=text)
+    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
     low, high = meta.get('minimum'), meta.get('maximum')
-    if isinstance(value, bool) or low is None or high is None:
+    if isinstance(value, bool) or (low is None and high is None):
         return descriptor
+    if isinstance(value, list):
+        descriptor.additional_constraints = f'each element {range_text(meta)}'
+        return descriptor
+    if not isinstance(value, (int, float)):
+        return descriptor
+    descriptor.additional_constraints = range_text(meta)
     if isinstance(value, int):
-        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
-    elif isinstance(value, float) and not meta.get('exclusive_minimum'):
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+        first = _INT64_MIN if low is None else (
+            math.floor(low) + 1 if meta.get('exclusive_minimum') else math.ceil(low))
+        last = _INT64_MAX if high is None else math.floor(high)
+        descriptor.integer_range = [IntegerRange(from_value=first, to_value=last, step=1)]
+    elif not (low is not None and meta.get('exclusive_minimum')):
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if low is None else float(low),
+            to_value=math.inf if high is None else float(high), step=0.0)]
     return descriptor
 
 
-def declare_config(node: Node, config: Any, prefix: str = '') -> Any:
+def _plain(value: Any) -> Any:
+    """
+    A parameter value as :func:`~pam_sim.parameters.check_value` reads it.
+
+    rclpy gives a double or integer array (from a params file, ``-p`` or ``set_parameters``)
+    as an ``array.array``, which ``check_value`` would take for one non-numeric item and pass
+    unchecked: a list then, so every element is held to the spec.
+    """
+    return list(value) if isinstance(value, array.array) else value
+
+
+def declare_config(node: Node, config: Any, prefix: str = '', read_only: bool = False) -> Any:
     """
     Declare every spec'd field of dataclass ``config`` as a parameter; return the config read.
 
     Values come from ``--params-file`` / ``-p`` overrides, defaults from ``config``. Out-of-range
     values are refused (the exception names the parameter and the reason), here and later in
-    ``set_parameters`` through :func:`refuse_invalid`.
+    ``set_parameters`` through :func:`refuse_invalid`. With ``read_only`` the parameters are
+    read only (for settings a node uses once, at start).
     """
     values = {}
     for config_field in dataclasses.fields(config):
@@ -107,8 +167,9 @@ def declare_config(node: Node, config: Any, prefix: str = '') -> Any:
         default = getattr(config, config_field.name)
         if isinstance(default, tuple):
             default = list(default)
-        declared = node.declare_parameter(name, default, _descriptor(name, default, meta))
-        value = declared.value
+        declared = node.declare_parameter(name, default,
+                                          _descriptor(name, default, meta, read_only))
+        value = _plain(declared.value)
         reason = check_value(name, value, meta)
         if reason:
             raise ValueError(f'parameter {reason}')
@@ -127,7 +188,7 @@ def refuse_invalid(config_type: type, prefix: str = ''):
             meta = metas.get(parameter.name)
             if meta is None:
                 continue
-            reason = check_value(parameter.name, parameter.value, meta)
+            reason = check_value(parameter.name, _plain(parameter.value), meta)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from pam_sim.parameters import spec
 from process_harness import Observer, ParameterClient, ProcessHarness, require_scripts
 
 pytestmark = pytest.mark.ros
@@ -28,6 +30,103 @@ def check_refused(client: ParameterClient, name: str, bad_values: list[Any]) -> 
         assert not successful, f'{name}={bad!r} accepted'
         assert reason.strip(), f'{name}={bad!r} refused without a reason'
         assert client.get(name) == before, f'{name} changed by a refused {bad!r}'
+
+
+def describe(observer: Observer, node_name: str, names: list[str]) -> dict[str, Any]:
+    """``/<node>/describe_parameters``: name -> ParameterDescriptor, as ``ros2 param describe``."""
+    from rcl_interfaces.srv import DescribeParameters
+
+    client = observer.node.create_client(DescribeParameters,
+                                         f'/{node_name}/describe_parameters')
+    response = observer.call(client, DescribeParameters.Request(names=names), timeout=20.0)
+    return dict(zip(names, response.descriptors))
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Every kind of bound a spec can give, declared by :func:`declare_config`."""
+
+    closed: float = field(default=0.5, metadata=spec('s', 'closed range', 0.0, 1.0))
+    open_low: float = field(default=0.2, metadata=spec(
+        's', 'exclusive minimum and a maximum', 0.0, 3600.0, exclusive_minimum=True))
+    low_only: float = field(default=2.0, metadata=spec('V', 'a minimum only', 0.5))
+    high_only: float = field(default=-1.0, metadata=spec('', 'a maximum only', maximum=0.0))
+    open_low_only: float = field(default=1.0, metadata=spec(
+        'Pa', 'an exclusive minimum only', 0.0, exclusive_minimum=True))
+    count: int = field(default=3, metadata=spec('', 'an int with a minimum only', 1))
+    count_open: int = field(default=3, metadata=spec(
+        '', 'an int > 0 and <= 10', 0, 10, exclusive_minimum=True))
+    times: tuple[float, ...] = field(default=(1.0, 2.0), metadata=spec(
+        's', 'an array with a minimum', 0.0))
+
+
+def test_every_bound_is_described_and_enforced(isolated_ros) -> None:
+    """
+    ``describe_parameters`` states each spec's range; values outside it are refused.
+
+    A FloatingPointRange where it says the spec exactly (a missing bound is ±inf), none for
+    an exclusive minimum; the text of every bound in ``additional_constraints``.
+    """
+    import rclpy
+
+    from pam_sim.ros_common import declare_config, refuse_invalid
+
+    server = rclpy.create_node('bounded', context=isolated_ros.context)
+    declare_config(server, Bounds())
+    server.add_on_set_parameters_callback(refuse_invalid(Bounds))
+    isolated_ros.spin(server)
+    with Observer(isolated_ros.domain_id) as observer:
+        described = describe(observer, 'bounded', [
+            'closed', 'open_low', 'low_only', 'high_only', 'open_low_only', 'count',
+            'count_open', 'times'])
+
+        def float_range(name: str) -> tuple[float, float] | None:
+            ranges = described[name].floating_point_range
+            return (ranges[0].from_value, ranges[0].to_value) if ranges else None
+
+        def int_range(name: str) -> tuple[int, int]:
+            ranges = described[name].integer_range
+            return ranges[0].from_value, ranges[0].to_value
+
+        assert float_range('closed') == (0.0, 1.0)
+        assert float_range('low_only') == (0.5, math.inf)
+        assert float_range('high_only') == (-math.inf, 0.0)
+        assert float_range('open_low') is None and float_range('open_low_only') is None
+        assert int_range('count') == (1, 2 ** 63 - 1)
+        assert int_range('count_open') == (1, 10)
+        assert {name: d.additional_constraints for name, d in described.items()} == {
+            'closed': '>= 0.0 s and <= 1.0 s', 'open_low': '> 0.0 s and <= 3600.0 s',
+            'low_only': '>= 0.5 V', 'high_only': '<= 0.0', 'open_low_only': '> 0.0 Pa',
+            'count': '>= 1', 'count_open': '> 0 and <= 10',
+            'times': 'each element >= 0.0 s'}
+
+        client = ParameterClient(observer, 'bounded')
+        for name, bad, good in [('closed', 1.5, 0.9), ('open_low', 0.0, 1e-6),
+                                ('low_only', 0.4, 0.5), ('high_only', 1e-3, -5.0),
+                                ('open_low_only', 0.0, 1e-9), ('count', 0, 1),
+                                ('count_open', 0, 10), ('times', [1.0, -1.0], [0.0, 3.0])]:
+            check_refused(client, name, [bad])
+            successful, reason = client.set(name, good)
+            assert successful, (name, good, reason)
+            assert client.get(name) == pytest.approx(good)
+
+
+def test_an_array_element_out_of_range_is_refused_at_start() -> None:
+    """``-p times:=[1.0,-1.0]`` reaches the node as an ``array.array``: still checked."""
+    import rclpy
+    from rclpy.context import Context
+
+    from pam_sim.ros_common import declare_config
+
+    context = Context()
+    rclpy.init(context=context, args=['--ros-args', '-p', 'times:=[1.0, -1.0]'])
+    node = rclpy.create_node('bounded', context=context)
+    try:
+        with pytest.raises(ValueError, match=r'times must be >= 0.0 s, got -1.0'):
+            declare_config(node, Bounds())
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
 
 
 def labelled(message: Any) -> dict[str, float]:
@@ -180,6 +279,10 @@ def test_joint_sim_parameters_at_run_time(tmp_path: Path) -> None:
 
         check_refused(client, 'pam.sample_time', [0.0, -0.01])
         check_refused(client, 'command_timeout', [0.0, -1.0])
+        # (0, 3600] s: no FloatingPointRange says an exclusive minimum; the text does.
+        timeout = describe(observer, 'joint_sim', ['command_timeout'])['command_timeout']
+        assert timeout.additional_constraints == '> 0.0 s and <= 3600.0 s'
+        assert not timeout.floating_point_range
         check_refused(client, 'pam.inertia', [-0.03])
         check_refused(client, 'mode', ['turbo'])
         assert simulator.alive(), harness.outputs()
