@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -11,13 +11,14 @@ from scipy import optimize
 
 from pam_identify.arx import ArxModel
 from pam_identify.ga import GaOutcome, GaSettings, run_simple_ga
-from pam_identify.least_squares import fit_least_squares, fit_least_squares_auto_delay
+from pam_identify.least_squares import (equation_error_fit, fit_least_squares,
+                                        fit_least_squares_auto_delay)
 from pam_identify.mga import run_mga
 from pam_identify.objective import (
     CRITERIA, MAX_DELAY, IdentificationError, ModelStructure, Objective, fitness_from_mse)
 
 __all__ = ['METHODS', 'MAX_ORDER', 'IdentificationError', 'IdentificationResult', 'identify',
-           'prediction_error_variance', 'refine_output_error']
+           'refine_output_error']
 
 METHODS = ('ls', 'ga', 'mga')
 MAX_ORDER = 10  # largest na or nb accepted
@@ -105,19 +106,6 @@ def _check_data(u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if np.ptp(arrays[0]) == 0:
         raise IdentificationError('u is constant: nothing excites the model')
     return arrays[0], arrays[1]
-
-
-def prediction_error_variance(u: np.ndarray, y: np.ndarray, structure: ModelStructure,
-                              theta: np.ndarray, delay: int) -> float:
-    """
-    Return ``σ² = RSS / (M - p)`` of the one-step prediction (equation) error of one model.
-
-    Taken over the window of :class:`~pam_identify.objective.Objective` (``M`` samples, ``p``
-    parameters); with an integrator it is the error of ``Δy``, the same as that of ``y``.
-    """
-    objective = Objective(u, y, structure, 'prediction')
-    mse = float(objective.mse(theta[None, :], delay)[0])
-    return mse * objective.samples / (objective.samples - structure.n_theta)
 
 
 def refine_output_error(objective: Objective, theta: np.ndarray, delay: int,
@@ -254,8 +242,7 @@ def identify(method: str, u: np.ndarray, y: np.ndarray, *, na: int = 2, nb: int 
         theta, found_delay, refinement = refine_output_error(objective, theta, found_delay,
                                                              delays)
     mse = float(objective.mse(theta[None, :], found_delay)[0])
-    model = replace(structure.model(theta, found_delay), noise_variance=prediction_error_variance(
-        u, y, structure, theta, found_delay))
+    model = equation_error_fit(u, y, structure, theta, found_delay).model
     return IdentificationResult(
         method=method, model=model, criterion=criterion,
         mse=mse, fitness=float(fitness_from_mse(mse)),

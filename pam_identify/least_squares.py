@@ -9,7 +9,8 @@ import numpy as np
 from pam_identify.arx import ArxModel
 from pam_identify.objective import MAX_DELAY, IdentificationError, ModelStructure
 
-__all__ = ['LeastSquaresFit', 'regression', 'fit_least_squares', 'fit_least_squares_auto_delay']
+__all__ = ['LeastSquaresFit', 'regression', 'fit_least_squares', 'fit_least_squares_auto_delay',
+           'equation_error_fit']
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,12 @@ def fit_least_squares(u: np.ndarray, y: np.ndarray, structure: ModelStructure, d
         raise IdentificationError(
             f'the regression is rank deficient (rank {rank} < {p}): the input does not excite '
             'the model (constant or too short?)')
+    return _fit_of(phi, target, structure, theta, delay)
+
+
+def _fit_of(phi: np.ndarray, target: np.ndarray, structure: ModelStructure, theta: np.ndarray,
+            delay: int) -> LeastSquaresFit:
+    rows, p = phi.shape
     rss = float(np.sum((target - phi @ theta) ** 2))
     sigma2 = rss / (rows - p)
     covariance = sigma2 * np.linalg.inv(phi.T @ phi)
@@ -109,6 +116,26 @@ def fit_least_squares(u: np.ndarray, y: np.ndarray, structure: ModelStructure, d
                     noise_variance=sigma2)
     return LeastSquaresFit(model=model, residual_variance=sigma2, residual_sum=rss,
                            samples=rows)
+
+
+def equation_error_fit(u: np.ndarray, y: np.ndarray, structure: ModelStructure,
+                       theta: np.ndarray, delay: int,
+                       max_delay: int = MAX_DELAY) -> LeastSquaresFit:
+    """
+    The statistics least squares gives its own estimate, for a given ``θ`` (a GA's, MGA's).
+
+    Over the regression window of :func:`fit_least_squares`: ``σ² = RSS / (M - p)`` of
+    ``θ``'s one-step (equation) error and the covariance ``σ² (ΦᵀΦ)⁻¹``. ``(ΦᵀΦ)⁻¹`` depends on
+    the data alone, so a model found by a search carries the same start covariance for the
+    MRLS estimator (eqs. 13–20) as a least-squares one, scaled by its own ``σ²`` — without it
+    the estimator would start from ``C0 = initial_covariance·I`` and its first samples would
+    throw the model about.
+    """
+    phi, target = regression(u, y, structure, delay, _window_start(structure, max_delay))
+    if phi.shape[0] <= phi.shape[1]:
+        raise IdentificationError(f'need more than {phi.shape[1]} regression rows, '
+                                  f'got {phi.shape[0]}')
+    return _fit_of(phi, target, structure, np.asarray(theta, dtype=float), delay)
 
 
 def fit_least_squares_auto_delay(u: np.ndarray, y: np.ndarray, structure: ModelStructure,

@@ -150,12 +150,13 @@ def test_noise_variance_is_the_equation_error_variance(integrator: bool) -> None
         np.sum(error ** 2) / (error.size - structure.n_theta), rel=1e-9)
 
 
-def test_genetic_methods_report_their_prediction_error_variance() -> None:
-    """GA/MGA models carry the one-step error variance of their own model, never below LS's."""
+def test_genetic_methods_report_their_prediction_error_variance_and_covariance() -> None:
+    """GA/MGA models carry their own one-step error variance (never below LS's) and σ²(ΦᵀΦ)⁻¹."""
     truth = DISTINCT_B1
     u = prbs(2000, seed=6)
     y = truth.simulate(u) + equation_noise(truth, 0.01, 2000, seed=6)
-    least = identify('ls', u, y, delay=truth.delay).model.noise_variance
+    least_model = identify('ls', u, y, delay=truth.delay).model
+    least = least_model.noise_variance
     settings = replace(GaSettings(), max_generations=8, population_size=40)
     for method in ('ga', 'mga'):
         model = identify(method, u, y, delay=truth.delay, settings=settings).model
@@ -163,4 +164,7 @@ def test_genetic_methods_report_their_prediction_error_variance() -> None:
         assert model.noise_variance == pytest.approx(
             np.sum(error ** 2) / (error.size - 4), rel=1e-9), method
         assert model.noise_variance >= least * (1 - 1e-9), method
-        assert model.covariance is None
+        # the same (ΦᵀΦ)⁻¹ as least squares at that delay, scaled by the model's own σ²
+        assert model.delay == truth.delay
+        np.testing.assert_allclose(
+            model.covariance, least_model.covariance * (model.noise_variance / least), rtol=1e-9)
