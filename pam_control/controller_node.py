@@ -133,12 +133,13 @@ class MvcControllerNode(Node):
                          for name, config_type in CONFIG_TYPES.items()}
         self._file_model = declare_model(self)
         # arx_params carry only coefficients: the structure is that of the model file, or of
-        # the estimator's default model when neither node loaded one.
+        # the estimator's default model when neither node loaded one; labels of other orders
+        # are rejected (model_from_labelled), counted in rejected_models.
         self._template = self._file_model or DEFAULT_INITIAL_MODEL
         if self._file_model is None:
             self.get_logger().warning(
                 'no model file loaded (model.a, model.b unset): arx_params are read with the '
-                'default structure (d=0, no integrator, Ts=0.01 s)'
+                'default structure (a1,a2,b1,b2, d=0, no integrator, Ts=0.01 s), others rejected'
                 + ('' if self._adaptive else '; adaptive is false, so mvc/gpc hold 5 V'))
         if not math.isclose(self._configs['pid'].sample_time, self._template.sample_time):
             self.get_logger().warning(

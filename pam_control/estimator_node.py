@@ -159,21 +159,24 @@ def model_from_labelled(values: dict[str, float], template: ArxModel) -> ArxMode
     """
     Rebuild a model from ``arx_params`` with the structure (d, Δ, Ts, units) of ``template``.
 
-    ``values``: the name → value mapping of the message (:func:`labelled_values`). The orders
-    ``na``, ``nb`` and the presence of ``c`` come from the labels; a label set that is not
-    ``a1..a_na, b1..b_nb[, c]`` in that order, or a non-finite value, raises ModelError.
+    ``values``: the name → value mapping of the message (:func:`labelled_values`). The labels
+    carry no structure, so they must be the template's own parameter names,
+    ``template.parameter_names()`` (``a1..a_na, b1..b_nb`` of its orders), with or without
+    ``c``: an estimate of another structure (orders, and so most likely another delay or
+    integrator too) is no model of the template's and raises ModelError, as a non-finite value
+    does. Without ``c`` the offset is the template's.
     """
     names = list(values)
-    na = sum(1 for name in names if name.startswith('a'))
-    nb = sum(1 for name in names if name.startswith('b'))
-    with_offset = 'c' in values
-    expected = ([f'a{i + 1}' for i in range(na)] + [f'b{i + 1}' for i in range(nb)]
-                + (['c'] if with_offset else []))
-    if names != expected or nb < 1:
-        raise ModelError(f'arx_params labels {",".join(names)} are not a1..,b1..(,c)')
-    a = tuple(values[f'a{i + 1}'] for i in range(na))
-    b = tuple(values[f'b{i + 1}'] for i in range(nb))
-    offset = values['c'] if with_offset else template.offset
+    expected = template.parameter_names(with_offset=False)
+    if names != expected and names != expected + ['c']:
+        integrator = 'integrator' if template.integrator else 'no integrator'
+        raise ModelError(
+            f'arx_params labels {",".join(names)} do not match this node\'s model structure '
+            f'{",".join(expected)}[,c] (na={template.na}, nb={template.nb}, '
+            f'd={template.delay}, {integrator}): give both nodes the same model file')
+    a = tuple(values[name] for name in expected[:template.na])
+    b = tuple(values[name] for name in expected[template.na:])
+    offset = values.get('c', template.offset)
     return dataclasses.replace(template, a=a, b=b, offset=offset, covariance=None)
 
 
@@ -282,7 +285,10 @@ class JointStateFilter:
         return sample, ''
 
 
-_CONFIG_NAMES = frozenset(f.name for f in dataclasses.fields(MrlsConfig))
+_CONFIG_FIELDS = {f.name: f for f in dataclasses.fields(MrlsConfig)}
+_CONFIG_NAMES = frozenset(_CONFIG_FIELDS)
+#: MrlsConfig fields that start the forgetting state φ, λ, ν (eqs. 17, 20, 18).
+_FORGETTING_START = ('phi0', 'lambda0', 'nu0')
 #: Counters of the node appended to the core's diagnostics on ``mrls_diagnostics``.
 _NODE_COUNTERS = ('dropped_messages', 'unpaired_samples', 'reordered_samples', 'time_restarts',
                   'sample_gaps')
@@ -300,9 +306,37 @@ def _diagnostic_labels(fields: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(name.rstrip('_') for name in fields)
 
 
+def _within_spec(name: str, value: float) -> float:
+    """``value`` brought into the range of the MrlsConfig field ``name`` (a state as a start)."""
+    meta = _CONFIG_FIELDS[name].metadata
+    low, high = meta['minimum'], meta['maximum']
+    if meta['exclusive_minimum']:
+        low = math.nextafter(low, math.inf)
+    return min(max(value, low), high)
+
+
+def _forgetting_state(core: MrlsEstimator) -> dict[str, float]:
+    """φ, λ, ν of ``core`` now, by the names of the MrlsConfig fields that start them."""
+    diagnostics = core.diagnostics
+    # φ moves only with adaptive forgetting; otherwise it is still the value it started at.
+    phi = diagnostics.forgetting if core.config.forgetting == 'adaptive' else core.config.phi0
+    return {'phi0': phi, 'lambda0': diagnostics.lambda_, 'nu0': diagnostics.nu}
+
+
 class MrlsEstimatorNode(Node):
     """
     Online MRLS estimation of the joint's ARX model from ``joint_states`` and ``valve_applied``.
+
+    What persists over the node's life: every counter on ``mrls_diagnostics`` only grows (the
+    core's counters of the recursions a settings change retired are carried in the sums). A
+    settings change (any ``MrlsConfig`` parameter) goes on from the current estimate, its
+    covariance and the forgetting state φ, λ, ν (eqs. 17-20); a change that sets ``phi0``,
+    ``lambda0`` or ``nu0`` itself restarts that state from the new value. The regressor refills
+    over the next ``na + nb + d`` samples. A time restart (``joint_states`` stamps back by more
+    than :data:`RESTART_JUMP`: joint_sim restarted on the same joint) keeps the estimate, the
+    covariance and the forgetting state too, which describe the joint, not the run; only the
+    regressor history and the pairing, which belong to the old run's samples, start again
+    (counted in ``time_restarts``).
 
     Parameters
     ----------
@@ -333,7 +367,6 @@ class MrlsEstimatorNode(Node):
                 f'initial model a={DEFAULT_INITIAL_MODEL.a}, b={DEFAULT_INITIAL_MODEL.b}, d=0, '
                 'Ts=0.01 s; pass --params-file <model.yaml> written by pam_identify --out')
             model = DEFAULT_INITIAL_MODEL
-        self._initial_model = model
         self._estimator = MrlsEstimator(model, self._config)
         self._parameter_names = model.parameter_names(self._config.estimate_offset)
         self._joint = JointStateFilter(self.get_parameter('joint_name').value)
@@ -350,6 +383,8 @@ class MrlsEstimatorNode(Node):
         self.unpaired_samples = 0
         self.reordered_samples = 0
         self.sample_gaps = 0
+        #: Sums of the core's counters over the recursions a settings change retired.
+        self._retired: dict[str, int] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # valve_applied first: when both are ready in one wait, the older voltage is taken first.
         # Both as CDR bytes, read by pam_sim.cdr's readers (a Python message costs more).
@@ -367,10 +402,30 @@ class MrlsEstimatorNode(Node):
         """Return the estimator core (for tests and in-process tools)."""
         return self._estimator
 
-    def _continued(self, config: MrlsConfig) -> MrlsEstimator:
-        """Make a fresh recursion with ``config`` from the current estimate and covariance."""
-        # The model carries σ² C with its σ², so the new core starts from the same C.
-        return MrlsEstimator(self._estimator.model, config)
+    @property
+    def diagnostics(self) -> dict[str, float]:
+        """Return the values ``mrls_diagnostics`` publishes now, by label."""
+        return dict(zip(*self._diagnostic_values()))
+
+    def _reconfigured(self, config: MrlsConfig, changes: dict[str, Any]) -> MrlsEstimator:
+        """
+        Make a recursion with ``config`` that goes on from the current one.
+
+        Same estimate and ``C`` (the model carries ``σ² C`` with its ``σ²``), and the current
+        φ, λ, ν as its start values, except those that ``changes`` sets.
+        """
+        core = self._estimator
+        state = {name: _within_spec(name, value)
+                 for name, value in _forgetting_state(core).items() if name not in changes}
+        return MrlsEstimator(core.model, dataclasses.replace(config, **state))
+
+    def _retire(self, core: MrlsEstimator) -> None:
+        """Add the counters of a recursion that is replaced to the node's sums."""
+        diagnostics = core.diagnostics
+        for name in _diagnostic_fields(type(diagnostics)):
+            value = getattr(diagnostics, name)
+            if isinstance(value, int) and not isinstance(value, bool):
+                self._retired[name] = self._retired.get(name, 0) + value
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         result = refuse_invalid(MrlsConfig)(parameters)
@@ -380,10 +435,10 @@ class MrlsEstimatorNode(Node):
         if changes:
             try:
                 config = dataclasses.replace(self._config, **changes)
-                # Restart from the current estimate (and its covariance) with the new settings.
-                estimator = self._continued(config)
+                estimator = self._reconfigured(config, changes)
             except (ValueError, TypeError) as err:
                 return SetParametersResult(successful=False, reason=str(err))
+            self._retire(self._estimator)
             self._config, self._estimator = config, estimator
             self._parameter_names = estimator.model.parameter_names(config.estimate_offset)
             self.get_logger().info(f'estimator settings changed: {changes}')
@@ -429,8 +484,9 @@ class MrlsEstimatorNode(Node):
             return
         if sample.restarted:
             self.get_logger().warning(reason)
-            # Keep the estimate and its covariance; forget the regressor and the pairing.
-            self._estimator = self._continued(self._config)
+            # Same joint, new run: keep estimate, C, φ, λ, ν and the counters; forget the
+            # regressor and the pairing (the old run's samples).
+            self._estimator.break_history()
             self._pending, self._last_voltage, self._voltages_since_sample = None, None, 0
             self._tentative, self._last_stamp = None, None
         # Whatever cannot be paired for sure is skipped, and the regressor history is rebuilt
@@ -486,16 +542,23 @@ class MrlsEstimatorNode(Node):
         published, self._published = self._published, self._published + 1
         if published % self._diagnostics_decimation or not self._diagnostics_pub.subscribed:
             return
+        self._diagnostics_pub.publish(*self._diagnostic_values())
+
+    def _diagnostic_values(self) -> tuple[list[str], list[float]]:
         diagnostics = self._estimator.diagnostics
         fields = _diagnostic_fields(type(diagnostics))
         values = [getattr(diagnostics, name) for name in fields]
+        retired = self._retired
+        if retired:
+            values = [value + retired[name] if name in retired else value
+                      for name, value in zip(fields, values)]
         keep = [isinstance(value, (bool, int, float)) for value in values]
         names = [label for label, kept in zip(_diagnostic_labels(fields), keep) if kept]
         values = [value for value, kept in zip(values, keep) if kept]
         names += _NODE_COUNTERS
         values += [self._joint.dropped + self.dropped_inputs, self.unpaired_samples,
                    self.reordered_samples, self._joint.restarts, self.sample_gaps]
-        self._diagnostics_pub.publish(names, values)
+        return names, values
 
 
 def main(args: list[str] | None = None) -> int:

@@ -125,9 +125,10 @@ def test_holds_5v_without_model_says_so_once_then_controls(loop: Any, capfd: Any
     Adaptive gpc waits for a model, acts on it, and keeps the last one.
 
     gpc, adaptive: 5 V and holding=1 until arx_params arrive; then it acts on them; when
-    they stop for longer than model_timeout it keeps the last model and says so once.
+    they stop for longer than model_timeout it keeps the last model and says so once. (No
+    model file: arx_params of the estimator's default structure, a1,a2,b1,b2.)
     """
-    from pam_control.estimator_node import model_to_message
+    from pam_control.estimator_node import DEFAULT_INITIAL_MODEL, model_to_message
 
     controller, side = loop({'law': 'gpc', 'model_timeout': 0.2})
     side.set_point(SET_POINT)
@@ -135,7 +136,7 @@ def test_holds_5v_without_model_says_so_once_then_controls(loop: Any, capfd: Any
         assert side.exchange(0.0, 1.0 + k * TS) == 5.0
     assert side.diagnostics[-1]['holding'] == 1.0
     assert side.diagnostics[-1]['model_age'] == -1.0
-    side.arx_params.publish(model_to_message(PLANT, with_offset=False))
+    side.arx_params.publish(model_to_message(DEFAULT_INITIAL_MODEL, with_offset=False))
     assert wait_for(lambda: controller._estimate is not None, 5.0)
     voltage = side.exchange(0.0, 1.2)
     assert voltage > 5.0, 'positive error and positive gain: the valve must open upwards'
@@ -286,7 +287,7 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
 
     from pam_control.estimator_node import labelled_array, model_to_message
 
-    controller, side = loop({'law': 'gpc'})
+    controller, side = loop({'law': 'gpc', **MODEL_FILE})
     side.set_point(SET_POINT)
     side.arx_params.publish(model_to_message(PLANT, with_offset=False))
     assert wait_for(lambda: controller._estimate is not None, 5.0)
@@ -474,6 +475,65 @@ def test_adaptive_gpc_with_the_estimator_node_closes_the_loop(ros_context: Any) 
     assert updates > 10
     assert all(0.0 <= u <= 10.0 for u in side.commands)
     assert np.all(np.abs(np.array(angles[-100:]) - SET_POINT) <= 0.02 * SET_POINT), angles[-100:]
+
+
+ESTIMATOR_MODEL = {'model.a': [-0.6, 0.1, 0.05], 'model.b': [0.002, 0.003, 0.001],
+                   'model.delay': 1, 'model.integrator': True, 'model.sample_time': TS}
+
+
+@pytest.mark.parametrize('controller_model, rejected', [
+    ({}, True), (MODEL_FILE, True),
+    ({**MODEL_FILE, 'model.a': [-0.8, 0.1, 0.05], 'model.b': [0.001, 0.002]}, True),
+    (ESTIMATOR_MODEL, False)], ids=['no-model-file', 'arx-1-1', 'arx-3-2', 'same-model'])
+def test_arx_params_of_another_structure_are_rejected(ros_context: Any, capfd: Any,
+                                                      controller_model: dict[str, Any],
+                                                      rejected: bool) -> None:
+    """
+    The estimator's arx_params of another structure than the controller's model are rejected.
+
+    A real mrls_estimator on an integrator ARX(3,3) d=1 model file publishes a1,a2,a3,b1,b2,b3;
+    a controller whose model has other parameter names (none: the default a1,a2,b1,b2;
+    ARX(1,1); ARX(3,2)) never uses them: each one counts in rejected_models, the law goes on
+    with the model file (or holds 5 V without one), the warning is throttled. With the same
+    model file on both nodes the estimates are taken, with the file's structure.
+    """
+    from test_estimator_node import make_estimator
+
+    estimator = make_estimator(ros_context, ESTIMATOR_MODEL)
+    controller = make_controller(ros_context, {'law': 'gpc', **controller_model})
+    side = ControllerSide(ros_context)
+    samples = 30
+    with Spinner(ros_context, (estimator, controller, side.node)):
+        assert wait_for(lambda: side.matched()
+                        and side.node.count_publishers('arx_params') > 1, 20.0)
+        side.set_point(SET_POINT)
+        assert wait_for(lambda: controller._reference is not None, 5.0)
+        capfd.readouterr()
+        for i in range(samples):
+            side.exchange(0.0, 1.0 + i * TS)
+        # The estimator answers each sample it got (best effort) with one arx_params (reliable).
+        assert wait_for(lambda: estimator._published >= samples - 3, 5.0)
+        if rejected:
+            assert wait_for(lambda: controller.counters['rejected_models']
+                            == estimator._published, 5.0), controller.counters
+        else:
+            assert wait_for(lambda: controller._estimate is not None, 5.0)
+        side.exchange(0.0, 1.0 + samples * TS)
+        counted = controller.counters['rejected_models']
+        estimate = controller._estimate
+    err = capfd.readouterr().err
+    warnings = err.count('rejected arx_params')
+    if rejected:
+        assert estimate is None, estimate
+        assert counted >= samples - 3, counted
+        # published: those rejected before the last sample's answer (its own may come later)
+        assert samples - 4 <= side.diagnostics[-1]['rejected_models'] <= counted
+        assert 1 <= warnings < counted, err          # throttled, not one per message
+        assert 'a1,a2,a3,b1,b2,b3' in err and 'same model file' in err, err
+        assert side.diagnostics[-1]['holding'] == (0.0 if controller_model else 1.0)
+    else:
+        assert counted == 0 and warnings == 0, err
+        assert (estimate.na, estimate.nb, estimate.delay, estimate.integrator) == (3, 3, 1, True)
 
 
 def test_mvc_reports_its_fallback(loop: Any) -> None:

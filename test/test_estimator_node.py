@@ -470,3 +470,74 @@ def test_lost_voltages_and_samples_never_pair_a_mismatched_regressor(loop: Any) 
     assert diagnostics['sample_gaps'] == 1500 // 53
     assert diagnostics['unpaired_samples'] >= 1500 // 37, diagnostics
     assert diagnostics['updates'] > 1000, diagnostics
+
+
+#: Labels of mrls_diagnostics that are not counters (states and the last error).
+STATE_LABELS = ('prediction_error', 'forgetting', 'covariance_trace', 'lambda', 'nu')
+
+
+def test_counters_and_forgetting_state_survive_settings_changes_and_restarts(loop: Any) -> None:
+    """
+    Over the node's life the counters on mrls_diagnostics never go back.
+
+    300 samples (adaptive forgetting; dead zone 1e-4 rad, so samples skip too), then dead_zone
+    and rho set through the node's parameter service, 100 samples, a new run (stamps 49 s
+    back), 100 samples: every counter is non-decreasing over all messages, and right after the
+    change and after the restart φ, λ, ν, trace(C) and the estimate are the ones before (no
+    update in between: the regressor refills). Before, either rebuilt the core: counters back
+    to 0, φ, λ, ν back to phi0, lambda0, nu0.
+    """
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    estimator, plant = loop({**START, 'dead_zone': 1e-4})
+    stepper = ArxStepper(TRUTH, noise_std=1e-4, seed=7)
+    voltages = iter(prbs(600, 3, 0.5, seed=8))
+
+    def run(samples: int, start_s: float) -> Any:
+        for k in range(samples):
+            voltage = next(voltages)
+            answer = plant.exchange(stepper.measured(), start_s + k * TS, voltage)
+            stepper.step(voltage)
+        return answer
+
+    def same_state(before: dict[str, float], after: dict[str, float]) -> None:
+        for name in ('forgetting', 'lambda', 'nu'):
+            assert after[name] == before[name], (name, before, after)
+        assert after['covariance_trace'] == pytest.approx(before['covariance_trace'], rel=1e-9)
+
+    answer = run(300, 50.0)
+    before = labelled(plant.diagnostics[-1])
+    assert before['updates'] > 100 and before['dead_zone_skips'] > 0, before
+    # the forgetting state has moved off its start (phi0 1, lambda0 1e-3, nu0 1e-6)
+    assert before['forgetting'] < 1.0 and before['lambda'] != 1e-3 and before['nu'] != 1e-6
+    client = AsyncParameterClient(plant.node, 'mrls_estimator')
+    assert client.wait_for_services(timeout_sec=10.0)
+    future = client.set_parameters([Parameter('dead_zone', value=5e-5),
+                                    Parameter('rho', value=0.98)])
+    assert wait_for(future.done, 5.0)
+    assert all(result.successful for result in future.result().results), future.result()
+    assert estimator.estimator.config.dead_zone == 5e-5 and estimator.estimator.config.rho == 0.98
+    estimate = list(answer.data)
+    answer = run(1, 53.0)
+    after = labelled(plant.diagnostics[-1])
+    same_state(before, after)
+    np.testing.assert_allclose(answer.data, estimate, rtol=1e-12)
+    answer = run(99, 53.01)
+    before, estimate = labelled(plant.diagnostics[-1]), list(answer.data)
+    for time_s in (4.0, 4.01):                      # the first two of a new run: dropped
+        plant.states.publish(joint_state(0.0, time_s))
+    assert wait_for(lambda: estimator._joint.dropped == 2, 5.0)
+    answer = run(1, 4.02)
+    after = labelled(plant.diagnostics[-1])
+    assert after['time_restarts'] == 1
+    same_state(before, after)
+    assert list(answer.data) == estimate
+    run(100, 4.03)
+    last = labelled(plant.diagnostics[-1])
+    assert last['updates'] > before['updates'] + 50, (before, last)
+    assert last == estimator.diagnostics
+    series = [labelled(message) for message in plant.diagnostics]
+    for name in (label for label in series[0] if label not in STATE_LABELS):
+        values = [diagnostics[name] for diagnostics in series]
+        assert all(a <= b for a, b in zip(values, values[1:])), (name, values)
