@@ -25,7 +25,10 @@ class ArxPlantParams:
     Coefficients of ``A(q⁻¹) y(k) = q⁻ᵈ B(q⁻¹) u(k) + c`` (eq. 8; naming of ``ArxModel``).
 
     The defaults are the paper's MGA model (Table 1: a1 = -1.953, a2 = 0.9532, b1 = 3e-5,
-    b2 = 1.9e-4), used with ``y`` in rad.
+    b2 = 1.9e-4), used with ``y`` in rad. The paper's ``y`` is the joint angle in degrees, so
+    this plant has the paper's poles and zero but 180/π times its gain; for the paper's gain
+    in rad, scale ``b`` by π/180 (:meth:`from_model` does it for an ``ArxModel`` whose
+    ``output_unit`` is ``'deg'``).
     """
 
     a: tuple[float, ...] = field(default=(-1.953, 0.9532), metadata=spec(
