@@ -9,11 +9,12 @@ import sqlite3
 import sys
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -21,9 +22,11 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from pam_identify.bag_repair import flush_writer
-from pam_sim.ros_common import Topics, run_node, spin_single_threaded
+from pam_sim.parameters import spec
+from pam_sim.ros_common import Topics, declare_config, run_node, spin_single_threaded
 
-__all__ = ['BagRecorderNode', 'RecorderError', 'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
+__all__ = ['BagRecorderNode', 'RecorderError', 'RecorderTiming', 'DEFAULT_TOPICS',
+           'OPTIONAL_TOPICS', 'main']
 
 DEFAULT_TOPICS = (Topics.JOINT_STATES, Topics.VALVE_COMMAND, Topics.VALVE_APPLIED,
                   Topics.REFERENCE, Topics.ARX_PARAMS)
@@ -36,6 +39,8 @@ RECORDER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 # Range of flush_period [s]: what a SIGKILL or a power loss may cost at most, in wall time.
 FLUSH_PERIOD_RANGE = (0.01, 60.0)
+# Range of discovery_period [s]: 0 would search the graph in a busy loop.
+DISCOVERY_PERIOD_RANGE = (0.01, 60.0)
 # Failures of the disk (full, I/O error), which may pass: counted, warned, writing goes on.
 # Any other exception from the rosbags writer means it is unusable: writing stops.
 TRANSIENT_ERRORS = (OSError, sqlite3.OperationalError)
@@ -54,6 +59,19 @@ def _message_class(type_name: str) -> Any:
     except (ValueError, ImportError, AttributeError):
         raise RecorderError(f'unknown message type {type_name!r} '
                             '(expected pkg/msg/Name of an installed package)') from None
+
+
+@dataclass(frozen=True)
+class RecorderTiming:
+    """The recorder's periods (read-only parameters, wall clock)."""
+
+    discovery_period: float = field(default=0.2, metadata=spec(
+        's', 'how often the graph is searched for the topics still missing (wall clock)',
+        *DISCOVERY_PERIOD_RANGE))
+    flush_period: float = field(default=1.0, metadata=spec(
+        's', 'what is recorded reaches the disk at most this long after it arrived (mcap chunk '
+        'closed, sqlite3 transaction committed), the most a SIGKILL or power loss can cost '
+        '(wall clock)', *FLUSH_PERIOD_RANGE))
 
 
 class BagWriterThread:
@@ -229,8 +247,10 @@ class BagRecorderNode(Node):
     Subscriptions are raw (the CDR bytes are written as they arrive), reliable, and the log
     time of each message is this node's clock (simulation time under ``use_sim_time``). A
     topic whose type is not given in ``types`` is subscribed as soon as a publisher of it
-    appears in the graph. :meth:`close` (called on shutdown, by ``destroy_node`` and by
-    ``main``'s ``finally``) writes the metadata, after which the bag is complete.
+    appears in the graph; if that type is not installed here, the topic is not recorded (one
+    warning) and the others are, as before. :meth:`close` (called on shutdown, by
+    ``destroy_node`` and by ``main``'s ``finally``) writes the metadata, after which the bag is
+    complete.
 
     Attributes
     ----------
@@ -258,15 +278,8 @@ class BagRecorderNode(Node):
                         'bag_<unix time> in the working directory', read_only=True)).value
         storage = self.declare_parameter('storage', 'mcap', text(
             description='storage plugin (one of: mcap, sqlite3)', read_only=True)).value
-        self.declare_parameter('discovery_period', 0.2, text(
-            description='how often the graph is searched for the topics still missing [s]',
-            read_only=True))
-        low, high = FLUSH_PERIOD_RANGE
-        flush_period = self.declare_parameter('flush_period', 1.0, text(
-            description='what is recorded reaches the disk at most this long after it arrived '
-                        '(mcap chunk closed, sqlite3 transaction committed), the most a SIGKILL '
-                        'or power loss can cost [s, wall clock]', read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])).value
+        timing = declare_config(self, RecorderTiming(), read_only=True)
+        flush_period = timing.flush_period
         if storage not in STORAGES:
             raise RecorderError(f'storage must be one of mcap, sqlite3, got {storage!r}')
         types = list(types or [])
@@ -282,6 +295,8 @@ class BagRecorderNode(Node):
         for name in optional:
             wanted.setdefault(self.resolve_topic_name(name), '')
         self._pending = {name: type_ for name, type_ in wanted.items() if not type_}
+        # topic -> the graph's types of it that are not installed here (warned once)
+        self._unresolved: dict[str, tuple[str, ...]] = {}
         for type_name in filter(None, wanted.values()):
             _message_class(type_name)  # refuse an unknown type before creating the bag
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -292,9 +307,8 @@ class BagRecorderNode(Node):
         for name, type_name in wanted.items():
             if type_name:
                 self._subscribe(name, type_name)
-        self._discovery = self.create_timer(
-            self.get_parameter('discovery_period').value, self._discover,
-            clock=rclpy.clock.Clock())
+        self._discovery = self.create_timer(timing.discovery_period, self._discover,
+                                            clock=rclpy.clock.Clock())
         self._discover()
         self.context.on_shutdown(self.close)
         self.get_logger().info(
@@ -328,15 +342,34 @@ class BagRecorderNode(Node):
                            'on', throttle_duration_sec=WARNING_THROTTLE)
 
     def _discover(self) -> None:
+        """Subscribe each missing topic a publisher now offers in a type installed here."""
         if not self._pending:
             return
         for name, types in self.get_topic_names_and_types():
-            if name in self._pending and types:
+            types = tuple(types)
+            if name not in self._pending or not types or self._unresolved.get(name) == types:
+                continue
+            for type_name in types:
+                try:
+                    message_class = _message_class(type_name)
+                except RecorderError:
+                    continue
                 del self._pending[name]
-                self._subscribe(name, types[0])
+                self._unresolved.pop(name, None)
+                self._subscribe(name, type_name, message_class)
+                break
+            else:
+                # Searched again only when the graph offers other types for it.
+                if name not in self._unresolved:
+                    self.get_logger().warning(
+                        f'{name} is not recorded: its type {", ".join(types)} is not '
+                        'installed here (expected pkg/msg/Name of an installed package); '
+                        'the other topics are')
+                self._unresolved[name] = types
 
-    def _subscribe(self, name: str, type_name: str) -> None:
-        message_class = _message_class(type_name)
+    def _subscribe(self, name: str, type_name: str, message_class: Any = None) -> None:
+        if message_class is None:
+            message_class = _message_class(type_name)
         self._writer.add_connection(name, type_name)
 
         def record(data: bytes, topic: str = name) -> None:
@@ -373,8 +406,9 @@ def main(args: list[str] | None = None) -> int:
     # ExternalShutdownException) and then calls the previous handler: make that a no-op, so
     # no KeyboardInterrupt can land in the middle of closing the bag.
     signal.signal(signal.SIGINT, lambda *_: None)
+    # ValueError: a RecorderError, or a period outside its spec (declare_config)
     return run_node('bag_recorder', BagRecorderNode, args,
-                    startup_errors=(RecorderError, OSError), spin=spin_single_threaded)
+                    startup_errors=(ValueError, OSError), spin=spin_single_threaded)
 
 
 if __name__ == '__main__':

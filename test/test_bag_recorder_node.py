@@ -169,14 +169,14 @@ def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, isolated_ros
 
 
 def test_subprocess_sigterm_racing_the_wait_set_exits_0(tmp_path, ros_subprocess_env):
-    # A zero discovery period (and a topic never published) keeps the spin loop rebuilding
-    # its wait set and calling the graph: SIGTERM then often shuts the context down between
-    # spin's ok() check and the wait set, or in the callback (RCLError before the fix).
+    # The shortest discovery period (and a topic never published) keeps the spin loop
+    # rebuilding its wait set and calling the graph: SIGTERM then often shuts the context down
+    # between spin's ok() check and the wait set, or in the callback (RCLError before the fix).
     for attempt in range(5):
         bag = tmp_path / f'bag{attempt}'
         process = start_recorder(ros_subprocess_env, bag, 'mcap', 'topics:=[valve_command]',
                                  'types:=[std_msgs/msg/Float64]',
-                                 'optional_topics:=[never_published]', 'discovery_period:=0.0')
+                                 'optional_topics:=[never_published]', 'discovery_period:=0.01')
         try:
             started = ['']
             while 'recording 2 topic(s)' not in started[-1]:
@@ -194,10 +194,82 @@ def test_subprocess_sigterm_racing_the_wait_set_exits_0(tmp_path, ros_subprocess
         assert read_bag(bag) == {}                 # complete: metadata written, readable
 
 
+# The recorder as its console script in a process where trajectory_msgs is not installed (an
+# import of it fails, as on a machine without the package), so its type lookup cannot resolve
+# trajectory_msgs/msg/JointTrajectory, which this test process publishes.
+WITHOUT_TRAJECTORY_MSGS = ("import sys; sys.modules['trajectory_msgs'] = None; "
+                           "from pam_identify.bag_recorder_node import main; sys.exit(main())")
+
+
+def test_a_topic_of_a_type_not_installed_is_skipped_with_one_warning(tmp_path, isolated_ros,
+                                                                     wait_until):
+    import threading
+
+    import rclpy
+    from trajectory_msgs.msg import JointTrajectory
+
+    bag = tmp_path / 'bag'
+    command = [sys.executable, '-c', WITHOUT_TRAJECTORY_MSGS, '--ros-args',
+               '-p', f'output:={bag}', '-p', 'topics:=[valve_command]',
+               '-p', 'types:=[std_msgs/msg/Float64]',
+               '-p', 'optional_topics:=[reference_preview, joint_states]',
+               '-p', 'discovery_period:=0.02']
+    process = subprocess.Popen(command, env=isolated_ros.env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(process.stderr), daemon=True)
+    reader.start()
+
+    def warnings() -> list[str]:
+        return [line for line in list(lines) if '/reference_preview is not recorded' in line]
+
+    try:
+        source = rclpy.create_node('source', context=isolated_ros.context)
+        commands = source.create_publisher(Float64, 'valve_command', QOS)
+        isolated_ros.spin(source)
+        assert wait_until(lambda: commands.get_subscription_count() == 1, timeout=20.0), lines
+        for k in range(50):
+            commands.publish(Float64(data=float(k)))
+        # mid-recording: a publisher of a type the recorder cannot resolve appears
+        preview = source.create_publisher(JointTrajectory, 'reference_preview', QOS)
+        preview.publish(JointTrajectory(joint_names=['pam_joint']))
+        assert wait_until(lambda: warnings(), timeout=20.0), lines
+        # a topic discovered after it is still subscribed and recorded
+        states = source.create_publisher(JointState, 'joint_states', QOS)
+        assert wait_until(lambda: states.get_subscription_count() == 1, timeout=20.0), lines
+        time.sleep(0.5)                           # 25 more discovery ticks
+        for k in range(50, 100):
+            commands.publish(Float64(data=float(k)))
+            states.publish(joint_state(k))
+        for publisher in (commands, states):
+            assert publisher.wait_for_all_acked(Duration(seconds=20.0))
+        time.sleep(0.5)
+        assert process.poll() is None, lines      # still recording
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=20.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        reader.join(timeout=10.0)
+    stderr = ''.join(lines)
+    assert process.returncode == 0 and 'Traceback' not in stderr, stderr
+    assert len(warnings()) == 1 and 'WARN' in warnings()[0], stderr
+    assert 'trajectory_msgs/msg/JointTrajectory' in warnings()[0], stderr
+    assert 'closed: 150 message(s)' in stderr, stderr
+    recorded = read_bag(bag)
+    assert set(recorded) == {'/valve_command', '/joint_states'}
+    assert [m.data for _, m in recorded['/valve_command']] == [float(k) for k in range(100)]
+    assert [m.position[0] for _, m in recorded['/joint_states']] == \
+        [0.001 * k for k in range(50, 100)]
+
+
 @pytest.mark.parametrize('param, reason', [('storage:=zip', 'storage must be one of'),
                                            ('types:=[std_msgs/msg/Nope]',
                                             'unknown message type'),
-                                           ('flush_period:=0.0', 'flush_period out of range')])
+                                           ('flush_period:=0.0', 'flush_period out of range'),
+                                           ('discovery_period:=0.0',
+                                            'discovery_period out of range')])
 def test_subprocess_bad_parameter_exits_2_with_one_line(param, reason, tmp_path,
                                                         ros_subprocess_env):
     process = start_recorder(ros_subprocess_env, tmp_path / 'bag', 'mcap',
