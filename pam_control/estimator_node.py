@@ -285,10 +285,7 @@ class JointStateFilter:
         return sample, ''
 
 
-_CONFIG_FIELDS = {f.name: f for f in dataclasses.fields(MrlsConfig)}
-_CONFIG_NAMES = frozenset(_CONFIG_FIELDS)
-#: MrlsConfig fields that start the forgetting state φ, λ, ν (eqs. 17, 20, 18).
-_FORGETTING_START = ('phi0', 'lambda0', 'nu0')
+_CONFIG_NAMES = frozenset(f.name for f in dataclasses.fields(MrlsConfig))
 #: Counters of the node appended to the core's diagnostics on ``mrls_diagnostics``.
 _NODE_COUNTERS = ('dropped_messages', 'unpaired_samples', 'reordered_samples', 'time_restarts',
                   'sample_gaps')
@@ -306,37 +303,19 @@ def _diagnostic_labels(fields: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(name.rstrip('_') for name in fields)
 
 
-def _within_spec(name: str, value: float) -> float:
-    """``value`` brought into the range of the MrlsConfig field ``name`` (a state as a start)."""
-    meta = _CONFIG_FIELDS[name].metadata
-    low, high = meta['minimum'], meta['maximum']
-    if meta['exclusive_minimum']:
-        low = math.nextafter(low, math.inf)
-    return min(max(value, low), high)
-
-
-def _forgetting_state(core: MrlsEstimator) -> dict[str, float]:
-    """φ, λ, ν of ``core`` now, by the names of the MrlsConfig fields that start them."""
-    diagnostics = core.diagnostics
-    # φ moves only with adaptive forgetting; otherwise it is still the value it started at.
-    phi = diagnostics.forgetting if core.config.forgetting == 'adaptive' else core.config.phi0
-    return {'phi0': phi, 'lambda0': diagnostics.lambda_, 'nu0': diagnostics.nu}
-
-
 class MrlsEstimatorNode(Node):
     """
     Online MRLS estimation of the joint's ARX model from ``joint_states`` and ``valve_applied``.
 
-    What persists over the node's life: every counter on ``mrls_diagnostics`` only grows (the
-    core's counters of the recursions a settings change retired are carried in the sums). A
+    What persists over the node's life: every counter on ``mrls_diagnostics`` only grows. A
     settings change (any ``MrlsConfig`` parameter) goes on from the current estimate, its
-    covariance and the forgetting state φ, λ, ν (eqs. 17-20); a change that sets ``phi0``,
-    ``lambda0`` or ``nu0`` itself restarts that state from the new value. The regressor refills
-    over the next ``na + nb + d`` samples. A time restart (``joint_states`` stamps back by more
-    than :data:`RESTART_JUMP`: joint_sim restarted on the same joint) keeps the estimate, the
-    covariance and the forgetting state too, which describe the joint, not the run; only the
-    regressor history and the pairing, which belong to the old run's samples, start again
-    (counted in ``time_restarts``).
+    covariance, the forgetting state φ, λ, ν (eqs. 17-20) and the regressor history
+    (:meth:`MrlsEstimator.reconfigured`); a change that sets ``phi0``, ``lambda0`` or ``nu0``
+    itself restarts that part of the state from the new value. A time restart
+    (``joint_states`` stamps back by more than :data:`RESTART_JUMP`: joint_sim restarted on the
+    same joint) keeps the estimate, the covariance and the forgetting state too, which describe
+    the joint, not the run; only the regressor history and the pairing, which belong to the old
+    run's samples, start again (counted in ``time_restarts``).
 
     Parameters
     ----------
@@ -383,8 +362,6 @@ class MrlsEstimatorNode(Node):
         self.unpaired_samples = 0
         self.reordered_samples = 0
         self.sample_gaps = 0
-        #: Sums of the core's counters over the recursions a settings change retired.
-        self._retired: dict[str, int] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # valve_applied first: when both are ready in one wait, the older voltage is taken first.
         # Both as CDR bytes, read by pam_sim.cdr's readers (a Python message costs more).
@@ -407,26 +384,6 @@ class MrlsEstimatorNode(Node):
         """Return the values ``mrls_diagnostics`` publishes now, by label."""
         return dict(zip(*self._diagnostic_values()))
 
-    def _reconfigured(self, config: MrlsConfig, changes: dict[str, Any]) -> MrlsEstimator:
-        """
-        Make a recursion with ``config`` that goes on from the current one.
-
-        Same estimate and ``C`` (the model carries ``σ² C`` with its ``σ²``), and the current
-        φ, λ, ν as its start values, except those that ``changes`` sets.
-        """
-        core = self._estimator
-        state = {name: _within_spec(name, value)
-                 for name, value in _forgetting_state(core).items() if name not in changes}
-        return MrlsEstimator(core.model, dataclasses.replace(config, **state))
-
-    def _retire(self, core: MrlsEstimator) -> None:
-        """Add the counters of a recursion that is replaced to the node's sums."""
-        diagnostics = core.diagnostics
-        for name in _diagnostic_fields(type(diagnostics)):
-            value = getattr(diagnostics, name)
-            if isinstance(value, int) and not isinstance(value, bool):
-                self._retired[name] = self._retired.get(name, 0) + value
-
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         result = refuse_invalid(MrlsConfig)(parameters)
         if not result.successful:
@@ -435,10 +392,9 @@ class MrlsEstimatorNode(Node):
         if changes:
             try:
                 config = dataclasses.replace(self._config, **changes)
-                estimator = self._reconfigured(config, changes)
+                estimator = self._estimator.reconfigured(config)
             except (ValueError, TypeError) as err:
                 return SetParametersResult(successful=False, reason=str(err))
-            self._retire(self._estimator)
             self._config, self._estimator = config, estimator
             self._parameter_names = estimator.model.parameter_names(config.estimate_offset)
             self.get_logger().info(f'estimator settings changed: {changes}')
@@ -548,10 +504,6 @@ class MrlsEstimatorNode(Node):
         diagnostics = self._estimator.diagnostics
         fields = _diagnostic_fields(type(diagnostics))
         values = [getattr(diagnostics, name) for name in fields]
-        retired = self._retired
-        if retired:
-            values = [value + retired[name] if name in retired else value
-                      for name, value in zip(fields, values)]
         keep = [isinstance(value, (bool, int, float)) for value in values]
         names = [label for label, kept in zip(_diagnostic_labels(fields), keep) if kept]
         values = [value for value, kept in zip(values, keep) if kept]

@@ -114,6 +114,11 @@ class EstimatorDiagnostics:
     implausible_skips: int = 0  # finite samples beyond max_abs_output / max_abs_input
 
 
+#: The estimator's counters (EstimatorDiagnostics' integer fields), as attributes.
+_COUNTERS = ('_updates', '_skipped_nonfinite', '_dead_zone_skips', '_projections', '_resets',
+             '_outlier_skips', '_implausible_skips')
+
+
 class MrlsEstimator:
     r"""
     Recursive ARX estimator with the paper's MRLS (eqs. 13–20) and its protections.
@@ -250,6 +255,39 @@ class MrlsEstimator:
         self._outlier_skips = 0
         self._implausible_skips = 0
         self._model_cache: ArxModel | None = None
+
+    def reconfigured(self, config: MrlsConfig) -> MrlsEstimator:
+        """
+        Return an estimator with ``config`` that goes on from this one.
+
+        It keeps the initial model (its :meth:`reset` returns there, its projection tests the
+        same gain sign and poles), the current estimate, ``C`` and ``σ²``, the last good state,
+        the regressor history and the counters; the forgetting state φ, λ, ν (eqs. 17–20)
+        goes on too, except a part whose start value (``phi0``, ``lambda0``, ``nu0``) ``config``
+        changes: that part starts again from it. Turning ``estimate_offset`` on or off changes
+        the length of θ: the new estimator then starts from the current model (its offset and
+        covariance carried over as the initial model's), with the history, forgetting state
+        and counters kept all the same.
+        """
+        same_size = config.estimate_offset == self.config.estimate_offset
+        other = MrlsEstimator(self._template if same_size else self.model, config)
+        if same_size:
+            other._theta = self._theta.copy()
+            other._covariance = self._covariance.copy()
+            other._trace = self._trace
+            other._noise_variance = self._noise_variance
+            other._good = self._good
+        old = self.config
+        other._phi_f = self._phi_f if config.phi0 == old.phi0 else config.phi0
+        other._lambda = self._lambda if config.lambda0 == old.lambda0 else config.lambda0
+        other._nu = self._nu if config.nu0 == old.nu0 else config.nu0
+        other._y_lags = list(self._y_lags)
+        other._u_lags = list(self._u_lags)
+        other._y_last = self._y_last
+        other._error = self._error
+        for counter in _COUNTERS:
+            setattr(other, counter, getattr(self, counter))
+        return other
 
     def break_history(self) -> None:
         """

@@ -483,9 +483,10 @@ def test_counters_and_forgetting_state_survive_settings_changes_and_restarts(loo
     300 samples (adaptive forgetting; dead zone 1e-4 rad, so samples skip too), then dead_zone
     and rho set through the node's parameter service, 100 samples, a new run (stamps 49 s
     back), 100 samples: every counter is non-decreasing over all messages, and right after the
-    change and after the restart φ, λ, ν, trace(C) and the estimate are the ones before (no
-    update in between: the regressor refills). Before, either rebuilt the core: counters back
-    to 0, φ, λ, ν back to phi0, lambda0, nu0.
+    change φ, λ, ν, trace(C), the estimate and the counters are the ones before and the next
+    sample is used (the regressor history went over); after the restart the state is the one
+    before (no update in between: the regressor refills). Before, either rebuilt the core:
+    counters back to 0, φ, λ, ν back to phi0, lambda0, nu0.
     """
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
@@ -518,11 +519,15 @@ def test_counters_and_forgetting_state_survive_settings_changes_and_restarts(loo
     assert wait_for(future.done, 5.0)
     assert all(result.successful for result in future.result().results), future.result()
     assert estimator.estimator.config.dead_zone == 5e-5 and estimator.estimator.config.rho == 0.98
-    estimate = list(answer.data)
-    answer = run(1, 53.0)
+    now = estimator.diagnostics                      # right after the change, before a sample
+    same_state(before, now)
+    assert {name: now[name] for name in before if name not in STATE_LABELS} == {
+        name: before[name] for name in before if name not in STATE_LABELS}
+    np.testing.assert_allclose(estimator.estimator.theta, answer.data, rtol=1e-12)
+    answer = run(1, 53.0)            # the regressor history went over: this sample counts
     after = labelled(plant.diagnostics[-1])
-    same_state(before, after)
-    np.testing.assert_allclose(answer.data, estimate, rtol=1e-12)
+    assert (after['updates'] + after['dead_zone_skips']
+            == before['updates'] + before['dead_zone_skips'] + 1), (before, after)
     answer = run(99, 53.01)
     before, estimate = labelled(plant.diagnostics[-1]), list(answer.data)
     for time_s in (4.0, 4.01):                      # the first two of a new run: dropped

@@ -356,3 +356,30 @@ def test_model_carries_sigma2_c_so_a_new_estimator_continues_from_c(noise_varian
     again = MrlsEstimator(model, MrlsConfig(covariance_scale=1.0, initial_covariance=3.0))
     np.testing.assert_allclose(again.covariance, estimator.covariance, rtol=1e-12)
     np.testing.assert_array_equal(again.theta, estimator.theta)
+
+
+def test_reconfigured_goes_on_where_the_estimator_was() -> None:
+    """A settings change that does not touch the recursion leaves the run exactly as it was."""
+    rng = np.random.default_rng(5)
+    u = prbs(600, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    original = MrlsEstimator(start_model(), MrlsConfig(dead_zone=0.0))
+    feed(original, u[:300], y[:300])
+    copy = original.reconfigured(replace(original.config, max_abs_parameter=1e7))
+    assert copy.diagnostics == original.diagnostics
+    for k in range(300, 600):      # the regressor history went over too: no sample is lost
+        changed = original.update(float(y[k]), float(u[k - 1]) + 5.0)
+        assert copy.update(float(y[k]), float(u[k - 1]) + 5.0) == changed
+    np.testing.assert_array_equal(copy.theta, original.theta)
+    np.testing.assert_array_equal(copy.covariance, original.covariance)
+    assert copy.diagnostics == original.diagnostics
+    # a new start value restarts its part of the forgetting state; the counters stay
+    restarted = original.reconfigured(replace(original.config, phi0=0.9))
+    assert restarted.diagnostics.forgetting == 0.9
+    assert restarted.diagnostics.lambda_ == original.diagnostics.lambda_
+    assert restarted.diagnostics.updates == original.diagnostics.updates > 500
+    # estimate_offset on: θ grows by c, the estimate and the counters go on
+    with_offset = original.reconfigured(replace(original.config, estimate_offset=True))
+    np.testing.assert_array_equal(with_offset.theta[:4], original.theta)
+    assert with_offset.theta[4] == 0.0
+    assert with_offset.diagnostics.updates == original.diagnostics.updates
