@@ -24,9 +24,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, JointStateFilter,
-                                        LabelledPublisher, declare_model, labelled_values,
-                                        model_from_labelled)
+from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, MAX_ABS_POSITION,
+                                        JointStateFilter, LabelledPublisher, declare_model,
+                                        labelled_values, model_from_labelled)
 from pam_control.law_common import LAW_CODES, VALVE_CENTRE, VALVE_MAX, VALVE_MIN
 from pam_control.laws import CONFIG_TYPES, LAW_NAMES, ControlLaw, make_law
 from pam_identify.arx import ArxModel, ModelError
@@ -72,8 +72,9 @@ class ReferencePreview:
             raise ValueError('preview point without a position') from None
         times_array = np.fromiter((start + sec + nanosec * 1e-9 for sec, nanosec in
                                    message.offsets), float, len(points))
-        if not np.all(np.isfinite(positions_array)):
-            raise ValueError('non-finite preview position')
+        if not np.all(np.abs(positions_array) <= MAX_ABS_POSITION):     # NaN fails too
+            raise ValueError('non-finite or implausible preview position (|r| <= 2π rad '
+                             'accepted)')
         if np.any(np.diff(times_array) <= 0.0):
             raise ValueError('preview times not strictly increasing')
         return cls(times_array, positions_array)

@@ -164,7 +164,8 @@ def model_from_labelled(values: dict[str, float], template: ArxModel) -> ArxMode
     ``template.parameter_names()`` (``a1..a_na, b1..b_nb`` of its orders), with or without
     ``c``: an estimate of another structure (orders, and so most likely another delay or
     integrator too) is no model of the template's and raises ModelError, as a non-finite value
-    does. Without ``c`` the offset is the template's.
+    does, or one beyond :data:`MAX_ABS_COEFFICIENT` (the estimator resets such an estimate
+    itself: MrlsConfig.max_abs_parameter). Without ``c`` the offset is the template's.
     """
     names = list(values)
     expected = template.parameter_names(with_offset=False)
@@ -174,11 +175,22 @@ def model_from_labelled(values: dict[str, float], template: ArxModel) -> ArxMode
             f'arx_params labels {",".join(names)} do not match this node\'s model structure '
             f'{",".join(expected)}[,c] (na={template.na}, nb={template.nb}, '
             f'd={template.delay}, {integrator}): give both nodes the same model file')
+    for name, value in values.items():
+        if not abs(value) <= MAX_ABS_COEFFICIENT:
+            raise ModelError(f'arx_params {name} = {value!r} is beyond ±{MAX_ABS_COEFFICIENT:g} '
+                             '(a diverged estimate)')
     a = tuple(values[name] for name in expected[:template.na])
     b = tuple(values[name] for name in expected[template.na:])
     offset = values.get('c', template.offset)
     return dataclasses.replace(template, a=a, b=b, offset=offset, covariance=None)
 
+
+#: |coefficient| of an accepted arx_params at most (MrlsConfig.max_abs_parameter's default).
+MAX_ABS_COEFFICIENT = 1e6
+#: |angle| of an accepted joint state or set-point at most [rad]: a turn. The estimator's
+#: core has the same bound (MrlsConfig.max_abs_output); a law fed 1e300 rad would sit on a
+#: valve rail for many seconds while its history forgets it.
+MAX_ABS_POSITION = 2.0 * math.pi
 
 #: Stamps this much earlier than the previous one, RESTART_SAMPLES in a row and increasing,
 #: start a new run (joint_sim restarted, /clock reset); a single one is an old message [s].
@@ -256,8 +268,9 @@ class JointStateFilter:
         position = float(message.position[index])
         velocity = (float(message.velocity[index]) if index < len(message.velocity)
                     else 0.0)
-        if not math.isfinite(position):
-            return None, f'non-finite position {position!r}'
+        if not abs(position) <= MAX_ABS_POSITION:      # NaN fails too
+            kind = 'non-finite' if not math.isfinite(position) else 'implausible'
+            return None, f'{kind} position {position!r} rad (|θ| <= 2π accepted)'
         if not math.isfinite(velocity):
             velocity = 0.0
         time = message.sec + message.nanosec * 1e-9

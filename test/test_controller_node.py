@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import threading
+from dataclasses import replace
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -293,7 +294,7 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
     assert wait_for(lambda: controller._estimate is not None, 5.0)
     side.exchange(0.0, 5.0)
     bad_states = [joint_state(math.nan, 5.01), joint_state(math.inf, 5.02),
-                  joint_state(-math.inf, 5.03), JointState(),
+                  joint_state(-math.inf, 5.03), JointState(), joint_state(1e300, 5.035),
                   joint_state(0.0, 5.04, name='other'), joint_state(0.0, 4.5)]
     for count, message in enumerate(bad_states, start=1):
         # one at a time: the sensor-data QoS queue (depth 5, best effort) may drop a burst
@@ -309,18 +310,24 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
     for garbage in (Float64MultiArray(data=[1.0, 2.0]),
                     labelled_array(['a1', 'b1'], [math.nan, 0.1]),
                     labelled_array(['b1', 'a1'], [0.1, -0.9]),
-                    labelled_array(['x1', 'y1'], [0.1, 0.2])):
+                    labelled_array(['x1', 'y1'], [0.1, 0.2]),
+                    model_to_message(replace(PLANT, a=(1e300, *PLANT.a[1:])),
+                                     with_offset=False)):      # finite, absurd: diverged
         side.arx_params.publish(garbage)
-    expected = len(bad_states) + 2 + 3
+    huge_preview = JointTrajectory(joint_names=['pam_joint'], points=[
+        JointTrajectoryPoint(positions=[1e300], time_from_start=Duration())])
+    side.preview.publish(huge_preview)
+    expected = len(bad_states) + 2 + 4
     assert wait_for(lambda: controller._joint.dropped == len(bad_states)
-                    and controller.counters['dropped_messages'] == 5
-                    and controller.counters['rejected_models'] == 4, 5.0), controller.counters
-    side.set_point(1e300, 5.0)                              # finite, absurd: saturates
+                    and controller.counters['dropped_messages'] == 6
+                    and controller.counters['rejected_models'] == 5, 5.0), controller.counters
+    side.set_point(1e300, 5.0)              # finite, absurd: dropped, the last set-point holds
+    assert wait_for(lambda: controller.counters['dropped_messages'] == 7, 5.0)
     for k in range(10):
         side.exchange(0.0, 5.05 + k * TS)
-    assert all(math.isfinite(u) and 0.0 <= u <= 10.0 for u in side.commands)
-    assert side.diagnostics[-1]['dropped_messages'] == expected
-    assert side.diagnostics[-1]['rejected_models'] == 4
+    assert all(math.isfinite(u) and 0.0 < u < 10.0 for u in side.commands)   # off the rails
+    assert side.diagnostics[-1]['dropped_messages'] == expected + 1
+    assert side.diagnostics[-1]['rejected_models'] == 5
     assert all(math.isfinite(v) for v in side.diagnostics[-1].values())
     # Stamps more than 1 s back, three in a row, are a new run (joint_sim restarted): the
     # third is answered and the law restarted; the first two count as dropped.
@@ -329,7 +336,7 @@ def test_garbage_inputs_do_not_kill_the_node(loop: Any) -> None:
         assert wait_for(lambda: controller._joint.dropped == count, 5.0)
     assert 0.0 <= side.exchange(0.0, 0.02) <= 10.0
     assert side.diagnostics[-1]['time_restarts'] == 1
-    assert side.diagnostics[-1]['dropped_messages'] == expected + 2
+    assert side.diagnostics[-1]['dropped_messages'] == expected + 3
 
 
 def test_out_of_order_reference_dropped_counted_and_warned(loop: Any, capfd: Any) -> None:
