@@ -122,7 +122,7 @@ def equation_error_fit(u: np.ndarray, y: np.ndarray, structure: ModelStructure,
                        theta: np.ndarray, delay: int,
                        max_delay: int = MAX_DELAY) -> LeastSquaresFit:
     """
-    The statistics least squares gives its own estimate, for a given ``θ`` (a GA's, MGA's).
+    Return the statistics least squares gives its own estimate, for a given ``θ`` (a GA's).
 
     Over the regression window of :func:`fit_least_squares`: ``σ² = RSS / (M - p)`` of
     ``θ``'s one-step (equation) error and the covariance ``σ² (ΦᵀΦ)⁻¹``. ``(ΦᵀΦ)⁻¹`` depends on

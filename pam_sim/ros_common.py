@@ -80,7 +80,7 @@ _INT64_MIN, _INT64_MAX = -2 ** 63, 2 ** 63 - 1
 
 
 def _number(value: float) -> str:
-    """A bound written exactly (``repr``: 0.0001, 3600.0, 3.141592653589793, 2147483647)."""
+    """Write a bound exactly (``repr``: 0.0001, 3600.0, 3.141592653589793, 2147483647)."""
     return repr(value) if isinstance(value, int) else repr(float(value))
 
 
@@ -140,7 +140,7 @@ def _descriptor(name: str, value: Any, meta: dict[str, Any],
 
 def _plain(value: Any) -> Any:
     """
-    A parameter value as :func:`~pam_sim.parameters.check_value` reads it.
+    Return a parameter value as :func:`~pam_sim.parameters.check_value` reads it.
 
     rclpy gives a double or integer array (from a params file, ``-p`` or ``set_parameters``)
     as an ``array.array``, which ``check_value`` would take for one non-numeric item and pass

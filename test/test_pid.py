@@ -142,7 +142,7 @@ def test_nonfinite_measurement_holds_the_centre() -> None:
 
 
 def test_no_integral_means_nothing_to_unwind() -> None:
-    """ki = 0 with a tracking time constant: saturation must not build a hidden integral."""
+    """With ki = 0 and a tracking time constant: saturation must not build a hidden integral."""
     law = make_law('pid', kp=100.0, ki=0.0, kd=0.0, velocity_feedforward=0.0,
                    tracking_time_constant=0.1)
     for _ in range(200):                            # far from the set-point: 10 V rail
