@@ -26,6 +26,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
+from pam_control.law_common import VALVE_MAX, VALVE_MIN
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
@@ -66,7 +67,8 @@ def declare_model(node: Node) -> ArxModel | None:
     Raises
     ------
     ModelError
-        When some ``model.*`` keys are given but they do not make a valid model.
+        When some ``model.*`` keys are given but they do not make a valid model (also: an
+        ``input_offset`` outside the valve's 0..10 V).
 
     """
     values: dict[str, Any] = {}
@@ -80,7 +82,11 @@ def declare_model(node: Node) -> ArxModel | None:
             values[key] = declared.value
     if not values:
         return None
-    return model_from_parameters(values)
+    model = model_from_parameters(values)
+    if not VALVE_MIN <= model.input_offset <= VALVE_MAX:
+        raise ModelError(f'model.input_offset {model.input_offset!r} V is outside the valve '
+                         f'range {VALVE_MIN:g}..{VALVE_MAX:g} V')
+    return model
 
 
 @functools.lru_cache(maxsize=64)
@@ -304,6 +310,8 @@ _NODE_COUNTERS = ('dropped_messages', 'unpaired_samples', 'reordered_samples', '
                   'sample_gaps')
 #: A joint_states stamp this many sample times after the previous one means a lost sample.
 MAX_STAMP_GAP = 1.5
+#: This many intervals in a row off the model's sample time by more than 25 %: a warning.
+RATE_MISMATCH_SAMPLES = 10
 
 
 @functools.lru_cache(maxsize=8)
@@ -375,6 +383,7 @@ class MrlsEstimatorNode(Node):
         self.unpaired_samples = 0
         self.reordered_samples = 0
         self.sample_gaps = 0
+        self._off_rate = 0                      # consecutive intervals far from the model's Ts
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # valve_applied first: when both are ready in one wait, the older voltage is taken first.
         # Both as CDR bytes, read by pam_sim.cdr's readers (a Python message costs more).
@@ -415,6 +424,16 @@ class MrlsEstimatorNode(Node):
             if parameter.name == 'diagnostics_decimation':
                 self._diagnostics_decimation = parameter.value
         return result
+
+    def _check_rate(self, interval: float) -> None:
+        """Warn when samples keep coming at another period than the model's ``sample_time``."""
+        ts = self._estimator.model.sample_time
+        self._off_rate = self._off_rate + 1 if abs(interval - ts) > 0.25 * ts else 0
+        if self._off_rate == RATE_MISMATCH_SAMPLES:
+            self.get_logger().warning(
+                f'joint_states come every {interval * 1e3:.1f} ms but the model\'s sample_time '
+                f'is {ts * 1e3:.1f} ms: the estimate describes another sampling (is the model '
+                'file for this loop?)', throttle_duration_sec=30.0)
 
     def _on_valve_applied(self, data: bytes) -> None:
         try:
@@ -461,9 +480,12 @@ class MrlsEstimatorNode(Node):
         # Whatever cannot be paired for sure is skipped, and the regressor history is rebuilt
         # from the next consistent samples (no update mixes mismatched or missing history).
         consistent = True
-        if self._last_stamp is not None and sample.time - self._last_stamp > self._max_gap:
-            self.sample_gaps += 1               # samples lost in between
-            consistent = False
+        if self._last_stamp is not None:
+            interval = sample.time - self._last_stamp
+            if interval > self._max_gap:
+                self.sample_gaps += 1           # samples lost in between
+                consistent = False
+            self._check_rate(interval)
         self._last_stamp = sample.time
         if self._tentative is not None:
             # No voltage since the tentative pair: the late voltage may have been this

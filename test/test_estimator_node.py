@@ -283,7 +283,9 @@ def test_model_noise_variance_sets_c0_and_survives_a_covariance_scale_change(
     ({'forgetting_factor': 0.2}, 'forgetting_factor'),
     ({'forgetting': 'sometimes'}, 'forgetting'),
     ({'model.a': [-1.5, 0.7]}, "'b'"),
-], ids=['lambda-out-of-range', 'unknown-forgetting', 'model-without-b'])
+    ({'model.a': [-1.5, 0.7], 'model.b': [0.1, 0.1], 'model.input_offset': 50.0},
+     'input_offset'),
+], ids=['lambda-out-of-range', 'unknown-forgetting', 'model-without-b', 'input-offset-50V'])
 def test_bad_parameter_at_start_exits_2(overrides: dict[str, Any], fragment: str,
                                         capfd: Any) -> None:
     from pam_control.estimator_node import main
@@ -546,3 +548,15 @@ def test_counters_and_forgetting_state_survive_settings_changes_and_restarts(loo
     for name in (label for label in series[0] if label not in STATE_LABELS):
         values = [diagnostics[name] for diagnostics in series]
         assert all(a <= b for a, b in zip(values, values[1:])), (name, values)
+
+
+def test_samples_at_another_rate_than_the_model_are_warned(loop: Any, capfd: Any) -> None:
+    """A model of 20 ms fed 10 ms samples: one warning, naming both periods."""
+    estimator, plant = loop({**START, 'model.sample_time': 0.02})
+    stepper = ArxStepper(TRUTH, noise_std=1e-4, seed=9)
+    for k, voltage in enumerate(prbs(40, 3, 0.5, seed=10)):
+        plant.exchange(stepper.measured(), 50.0 + k * TS, voltage)
+        stepper.step(voltage)
+    err = capfd.readouterr().err
+    assert err.count('joint_states come every 10.0 ms but the model\'s sample_time is '
+                     '20.0 ms') == 1, err
