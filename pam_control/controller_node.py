@@ -84,10 +84,17 @@ class ReferencePreview:
         """Make a single set-point from ``reference``, held for all later times."""
         return cls(np.array([time]), np.array([position]))
 
-    def sample(self, times: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Return r at ``times`` interpolated, and whether any time lay beyond the preview."""
+    def sample(self, times: np.ndarray, lead: float = 0.0) -> tuple[np.ndarray, bool]:
+        """
+        Return r at ``times`` interpolated, and whether a time lay beyond the preview.
+
+        A preview may start up to ``lead`` [s] after ``times[0]`` without that counting (its
+        first value held: in realtime the generator's clock can run a little ahead of the
+        joint's stamps).
+        """
         tolerance = 1e-6
-        covered = times[0] >= self.times[0] - tolerance and times[-1] <= self.times[-1] + tolerance
+        covered = (times[0] >= self.times[0] - lead - tolerance
+                   and times[-1] <= self.times[-1] + tolerance)
         return np.interp(times, self.times, self.positions), not covered
 
 
@@ -337,7 +344,7 @@ class MvcControllerNode(Node):
         if len(self._offsets) != horizon + 1:       # gpc.horizon changed
             self._offsets = self._template.sample_time * np.arange(horizon + 1)
         times = time + self._offsets
-        reference, extended = source.sample(times)
+        reference, extended = source.sample(times, lead=self._template.sample_time)
         if extended and source is self._preview:
             self.counters['preview_extended'] += 1
         return reference

@@ -385,6 +385,10 @@ def test_preview_is_indexed_by_time() -> None:
     short, extended = ramp(2.0, 11).sample(wanted)
     assert extended
     np.testing.assert_allclose(short[10:], 0.3 * (2.0 + 10 * TS))
+    # a preview starting a little after t_k (realtime clocks) is not extended within the lead
+    late = ramp(2.004, 51)
+    assert late.sample(wanted)[1] and not late.sample(wanted, lead=TS)[1]
+    assert ramp(2.02, 51).sample(wanted, lead=TS)[1]            # two samples late: extended
 
 
 @pytest.mark.parametrize('args, fragment', [
