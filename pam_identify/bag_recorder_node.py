@@ -310,7 +310,7 @@ class BagRecorderNode(Node):
         self._discovery = self.create_timer(timing.discovery_period, self._discover,
                                             clock=rclpy.clock.Clock())
         self._discover()
-        self.context.on_shutdown(self.close)
+        self.context.on_shutdown(lambda: self.close(at_shutdown=True))
         self.get_logger().info(
             f'recording {len(wanted)} topic(s) into {self.bag_path} ({storage}, on disk '
             f'every {flush_period:g} s)')
@@ -379,8 +379,14 @@ class BagRecorderNode(Node):
             message_class, name, record, RECORDER_QOS, raw=True)
         self.get_logger().info(f'recording {name} [{type_name}]')
 
-    def close(self) -> None:
-        """Close the bag (idempotent): writes the metadata, so the bag is complete."""
+    def close(self, at_shutdown: bool = False) -> None:
+        """
+        Close the bag (idempotent): writes the metadata, so the bag is complete.
+
+        ``at_shutdown``: the context is shut down already (SIGINT, SIGTERM): the closing line
+        goes to stderr, since a log call would also try ``/rosout`` and rcl would print that
+        it failed.
+        """
         if not self._writer.close():
             return
         counts = self._writer.counts
@@ -389,14 +395,18 @@ class BagRecorderNode(Node):
         if failures := self._writer.failures_line():
             line += f'; {failures}'
         # Not context.ok() here: on shutdown this runs with the context's lock held.
-        try:
-            self.get_logger().info(line)
-        except Exception:  # noqa: BLE001 - logging torn down already: stderr then
-            print(f'[bag_recorder] {line}', file=sys.stderr)
+        if not at_shutdown:
+            try:
+                self.get_logger().info(line)
+                return
+            except Exception:  # noqa: BLE001 - logging torn down already: stderr then
+                pass
+        print(f'[bag_recorder] {line}', file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:
         """Close the bag, then destroy the node."""
-        self.close()
+        # A signal shut the context down without its on_shutdown callbacks: close it here.
+        self.close(at_shutdown=not self.context.ok())
         super().destroy_node()
 
 
