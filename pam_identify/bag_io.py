@@ -9,7 +9,10 @@ Series taken from the bag:
 * output ``y``: ``sensor_msgs/msg/JointState`` on the output topic, ``position`` [rad] of the
   named joint, at ``header.stamp`` (at the log time instead when every stamp is zero, i.e. the
   publisher did not stamp);
-* input: ``std_msgs/msg/Float64`` on the input topic, the valve voltage [V], at the log time.
+* input: ``std_msgs/msg/Float64`` on the input topic, the valve voltage [V], at the log time
+  (``bag_recorder``: when it was published, in simulated time under ``use_sim_time``, so in a
+  lockstep bag the command answering ``y(t_k)`` and ``valve_applied`` over ``[t_k, t_(k+1))``
+  are logged at ``t_k``).
 
 Zero-order-hold alignment (the ARX lag of eq. 8): ``u(k)`` is the last input logged *strictly
 before* ``t_(k+1)``, i.e. the voltage held over ``[t_k, t_(k+1))``, so ``y(k+1)`` depends on

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import importlib
 import queue
 import signal
@@ -14,19 +15,22 @@ from pathlib import Path
 from typing import Any, Callable
 
 import rclpy
+import rclpy.executors
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosgraph_msgs.msg import Clock as ClockMsg
 from rosbags.typesys import Stores, get_typestore
 
 from pam_identify.bag_repair import flush_writer
 from pam_sim.parameters import spec
 from pam_sim.ros_common import Topics, declare_config, run_node, spin_single_threaded
 
-__all__ = ['BagRecorderNode', 'RecorderError', 'RecorderTiming', 'DEFAULT_TOPICS',
-           'OPTIONAL_TOPICS', 'main']
+__all__ = ['BagRecorderNode', 'RecorderError', 'RecorderTiming', 'PublishTimeline',
+           'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
 
 DEFAULT_TOPICS = (Topics.JOINT_STATES, Topics.VALVE_COMMAND, Topics.VALVE_APPLIED,
                   Topics.REFERENCE, Topics.ARX_PARAMS)
@@ -45,6 +49,12 @@ DISCOVERY_PERIOD_RANGE = (0.01, 60.0)
 # Any other exception from the rosbags writer means it is unusable: writing stops.
 TRANSIENT_ERRORS = (OSError, sqlite3.OperationalError)
 WARNING_THROTTLE = 5.0   # s between two warnings of the same failure
+# Under use_sim_time, a message published after the newest /clock received waits this long
+# (wall clock) for the next /clock before it is logged at the newest simulated time: a /clock
+# published before it may still be queued here.
+SIM_TIME_HOLD = 1.0      # s
+# /clock samples kept to map publish times to simulated time (wall-clock span, s).
+TIMELINE_SPAN = 60.0     # s
 
 
 class RecorderError(ValueError):
@@ -72,6 +82,12 @@ class RecorderTiming:
         's', 'what is recorded reaches the disk at most this long after it arrived (mcap chunk '
         'closed, sqlite3 transaction committed), the most a SIGKILL or power loss can cost '
         '(wall clock)', *FLUSH_PERIOD_RANGE))
+    log_time: str = field(default='publish', metadata=spec(
+        '', "each message's log time: 'publish', when its publisher sent it (the source "
+        'timestamp DDS carries; under use_sim_time the simulated time /clock held then), '
+        "immune to the recorder falling behind; 'receive', this node's clock when the message "
+        'is taken (rosbag2\'s choice; for publishers on hosts whose clocks are not synchronised)',
+        choices=('publish', 'receive')))
 
 
 class BagWriterThread:
@@ -240,12 +256,54 @@ class BagWriterThread:
                 pass
 
 
+class PublishTimeline:
+    """
+    The simulated time in force at each wall-clock publish time, from the ``/clock`` samples.
+
+    A sample ``(W_j, t_j)`` says that simulated time ``t_j`` was published at wall time
+    ``W_j`` [ns, the system clock of DDS source timestamps]; a message published at ``w`` was
+    sent while ``t_j`` was in force, for the last ``W_j <= w``. That is the time a recorder
+    taking each message as it comes would log if it never fell behind.
+    """
+
+    def __init__(self, span_ns: int = round(TIMELINE_SPAN * 1e9)) -> None:
+        self._wall: list[int] = []
+        self._sim: list[int] = []
+        self._span_ns = span_ns
+
+    def add(self, wall_ns: int, sim_ns: int) -> None:
+        """Add a ``/clock`` sample published at ``wall_ns`` [ns] holding ``sim_ns`` [ns]."""
+        if self._wall and wall_ns < self._wall[-1]:
+            return           # DDS keeps one writer's order; a clock from another: ignored
+        self._wall.append(wall_ns)
+        self._sim.append(sim_ns)
+        if len(self._wall) > 1024 and wall_ns - self._wall[512] > self._span_ns:
+            del self._wall[:512], self._sim[:512]
+
+    def settled(self, wall_ns: int) -> bool:
+        """Tell whether a ``/clock`` published after ``wall_ns`` has come: its time is known."""
+        return bool(self._wall) and wall_ns < self._wall[-1]
+
+    def at(self, wall_ns: int) -> int | None:
+        """Return the simulated time [ns] at ``wall_ns`` (before the first sample: its time)."""
+        if not self._wall:
+            return None
+        return self._sim[max(bisect.bisect_right(self._wall, wall_ns) - 1, 0)]
+
+
 class BagRecorderNode(Node):
     """
     Record ``topics`` (and ``optional_topics`` when published) into the bag ``output``.
 
-    Subscriptions are raw (the CDR bytes are written as they arrive), reliable, and the log
-    time of each message is this node's clock (simulation time under ``use_sim_time``). A
+    Subscriptions are raw (the CDR bytes are written as they arrive) and reliable. The log
+    time of each message (``log_time: publish``) is when its publisher sent it: the DDS source
+    timestamp, and under ``use_sim_time`` the simulated time that ``/clock`` held then (the
+    recorder's own reliable ``/clock`` subscription maps one to the other, see
+    :class:`PublishTimeline`), so a recorder that falls behind, or a ``/clock`` overtaking the
+    data, does not shift any message in time. rclpy 7.1's ``EventsExecutor`` cannot pass
+    message info to a callback (it raises ``SystemError``): under any executor that is not one
+    of rclpy's Python executors, as with ``log_time: receive``, the log time is this node's
+    clock when the message is taken (simulated time under ``use_sim_time``). A
     topic whose type is not given in ``types`` is subscribed as soon as a publisher of it
     appears in the graph; if that type is not installed here, the topic is not recorded (one
     warning) and the others are, as before. :meth:`close` (called on shutdown, by
@@ -280,6 +338,12 @@ class BagRecorderNode(Node):
             description='storage plugin (one of: mcap, sqlite3)', read_only=True)).value
         timing = declare_config(self, RecorderTiming(), read_only=True)
         flush_period = timing.flush_period
+        self._publish_time = timing.log_time == 'publish'
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._with_info = False          # set when an rclpy Python executor takes the node
+        self._timeline = PublishTimeline()
+        self._held: list[tuple[int, float, str, bytes]] = []  # (source ns, since, topic, data)
+        self._time_lock = threading.Lock()
         if storage not in STORAGES:
             raise RecorderError(f'storage must be one of mcap, sqlite3, got {storage!r}')
         types = list(types or [])
@@ -304,6 +368,15 @@ class BagRecorderNode(Node):
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = BagWriterThread(self.bag_path, STORAGES[storage], self._typestore,
                                        flush_period, self._report_failure)
+        self._clock_sub = None
+        if self._publish_time and self._sim_time:
+            # Before the recorded topics: DDS announces a participant's readers in order, so a
+            # publisher matched with a recorded topic's reader is matched with this one too
+            # (joint_sim's start_recorders gate then knows /clock(0) reaches it).
+            self._clock_sub = self.create_subscription(
+                ClockMsg, Topics.CLOCK, self._ignore, RECORDER_QOS, raw=True)
+            self._release_timer = self.create_timer(
+                0.1, self._release_held, clock=rclpy.clock.Clock())
         for name, type_name in wanted.items():
             if type_name:
                 self._subscribe(name, type_name)
@@ -313,7 +386,29 @@ class BagRecorderNode(Node):
         self.context.on_shutdown(lambda: self.close(at_shutdown=True))
         self.get_logger().info(
             f'recording {len(wanted)} topic(s) into {self.bag_path} ({storage}, on disk '
-            f'every {flush_period:g} s)')
+            f'every {flush_period:g} s, log time: {timing.log_time}'
+            + (' on simulated time)' if self._sim_time else ')'))
+
+    @property
+    def executor(self) -> Any:
+        """Return the executor spinning this node (``Node.executor``)."""
+        return Node.executor.fget(self)
+
+    @executor.setter
+    def executor(self, new_executor: Any) -> None:
+        """Join ``new_executor``; an rclpy Python executor gets the callbacks with message info."""
+        Node.executor.fset(self, new_executor)
+        if self._publish_time and not self._with_info and isinstance(
+                new_executor, rclpy.executors.Executor):
+            self._with_info = True
+            for name, subscription in self._recording.items():
+                subscription.callback = self._recorder(name)
+            if self._clock_sub is not None:
+                self._clock_sub.callback = self._on_clock
+
+    @staticmethod
+    def _ignore(data: bytes) -> None:
+        """Take a /clock message where no message info comes with it (not a Python executor)."""
 
     @property
     def closed(self) -> bool:
@@ -371,13 +466,61 @@ class BagRecorderNode(Node):
         if message_class is None:
             message_class = _message_class(type_name)
         self._writer.add_connection(name, type_name)
-
-        def record(data: bytes, topic: str = name) -> None:
-            self._writer.write(topic, self.get_clock().now().nanoseconds, data)
-
         self._recording[name] = self.create_subscription(
-            message_class, name, record, RECORDER_QOS, raw=True)
+            message_class, name, self._recorder(name), RECORDER_QOS, raw=True)
         self.get_logger().info(f'recording {name} [{type_name}]')
+
+    def _recorder(self, topic: str) -> Callable[..., None]:
+        """Make the callback that writes ``topic``'s messages (with message info if it can)."""
+        if not self._with_info:
+            def record(data: bytes) -> None:
+                self._writer.write(topic, self.get_clock().now().nanoseconds, data)
+            return record
+
+        def record_published(data: bytes, info: dict[str, Any]) -> None:
+            source_ns = int(info.get('source_timestamp') or 0)
+            if source_ns <= 0:                 # an rmw that does not say: when it is taken
+                self._writer.write(topic, self.get_clock().now().nanoseconds, data)
+            elif not self._sim_time:
+                self._writer.write(topic, source_ns, data)
+            else:
+                with self._time_lock:
+                    if self._timeline.settled(source_ns):
+                        self._writer.write(topic, self._timeline.at(source_ns), data)
+                    else:
+                        self._held.append((source_ns, time.monotonic(), topic, data))
+        return record_published
+
+    def _on_clock(self, data: bytes, info: dict[str, Any]) -> None:
+        """Add a /clock sample to the timeline; log the held messages it settles."""
+        source_ns = int(info.get('source_timestamp') or 0)
+        if source_ns <= 0:
+            return                 # an rmw that does not say: the held wait SIM_TIME_HOLD
+        stamp = deserialize_message(data, ClockMsg).clock
+        with self._time_lock:
+            self._timeline.add(source_ns, stamp.sec * 1_000_000_000 + stamp.nanosec)
+            self._write_held(lambda source, since: self._timeline.settled(source))
+
+    def _release_held(self) -> None:
+        """Log the messages held longer than :data:`SIM_TIME_HOLD` at the newest sim time."""
+        deadline = time.monotonic() - SIM_TIME_HOLD
+        with self._time_lock:
+            self._write_held(lambda source, since: since <= deadline)
+
+    def _write_held(self, due: Callable[[int, float], bool]) -> None:
+        """Write, in the order taken, the held messages ``due(source ns, since)`` selects."""
+        if not self._held:
+            return
+        keep = []
+        for item in self._held:
+            if due(item[0], item[1]):
+                sim_ns = self._timeline.at(item[0])
+                if sim_ns is None:
+                    sim_ns = self.get_clock().now().nanoseconds
+                self._writer.write(item[2], sim_ns, item[3])
+            else:
+                keep.append(item)
+        self._held = keep
 
     def close(self, at_shutdown: bool = False) -> None:
         """
@@ -387,6 +530,8 @@ class BagRecorderNode(Node):
         goes to stderr, since a log call would also try ``/rosout`` and rcl would print that
         it failed.
         """
+        with self._time_lock:       # the messages still waiting for a /clock: the newest one
+            self._write_held(lambda source, since: True)
         if not self._writer.close():
             return
         counts = self._writer.counts

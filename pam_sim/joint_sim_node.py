@@ -48,7 +48,7 @@ DISTURBANCE_ARRAYS = {
 }
 #: Parameters that only take effect at start (run-time changes are refused with this reason).
 FIXED_AT_START = ('plant', 'mode', 'seed', 'joint_name', 'frame_id', 'start_subscribers',
-                  'start_publishers')
+                  'start_publishers', 'start_recorders')
 
 
 @dataclass(frozen=True)
@@ -73,6 +73,11 @@ class JointSimSettings:
         '', 'lockstep: joint_states subscribers to wait for before the first state', 0, 1000))
     start_publishers: int = field(default=1, metadata=spec(
         '', 'lockstep: valve_command publishers to wait for before the first state', 0, 1000))
+    start_recorders: int = field(default=0, metadata=spec(
+        '', 'lockstep: bag recorders to wait for before the first state: every topic joint_sim '
+        'publishes (valve_applied, muscle_pressure/*, load_torque, /clock) has this many '
+        'subscribers matched, and valve_command this many besides joint_sim, so a recording '
+        'has every message from t = 0', 0, 1000))
     duration: float = field(default=0.0, metadata=spec(
         's', 'simulated time after which the node stops stepping and reports finished '
         '(0: run until shut down)', 0.0, 1e7))
@@ -197,6 +202,9 @@ class JointSimNode(Node):
         self._load_pub = self.create_publisher(Float64, Topics.LOAD_TORQUE, RELIABLE_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, RELIABLE_QOS) \
             if self._publish_clock else None
+        self._recorded_publishers = [self._applied_pub, self._agonist_pub,
+                                     self._antagonist_pub, self._load_pub] + (
+            [self._clock_pub] if self._clock_pub is not None else [])
         # valve_command as CDR bytes, read by pam_sim.cdr's reader (cheaper than a message)
         self._command_sub = self.create_subscription(
             Float64, Topics.VALVE_COMMAND, self._on_command, RELIABLE_QOS, raw=True)
@@ -225,7 +233,9 @@ class JointSimNode(Node):
             self.get_logger().info(
                 f'lockstep, plant {settings.plant}, Ts {self._config.sample_time} s, seed '
                 f'{settings.seed}: waiting for {settings.start_subscribers} joint_states '
-                f'subscriber(s) and {settings.start_publishers} valve_command publisher(s)')
+                f'subscriber(s) and {settings.start_publishers} valve_command publisher(s)'
+                + (f', {settings.start_recorders} recorder(s) of every topic'
+                   if settings.start_recorders else ''))
         else:
             self.get_logger().info(
                 f'realtime, plant {settings.plant}, Ts {self._config.sample_time} s, seed '
@@ -351,8 +361,18 @@ class JointSimNode(Node):
 
     def _ready(self) -> bool:
         settings = self._config.settings
-        return (self._state_pub.get_subscription_count() >= settings.start_subscribers
-                and self._command_sub.get_publisher_count() >= settings.start_publishers)
+        if self._state_pub.get_subscription_count() < settings.start_subscribers \
+                or self._command_sub.get_publisher_count() < settings.start_publishers:
+            return False
+        recorders = settings.start_recorders
+        if not recorders:
+            return True
+        # A recorder subscribes each topic once it discovers its publisher: each must be
+        # matched, or the first messages of the later ones are lost (their publisher drops
+        # what no reader is matched to; pressures and load_torque are not even published).
+        return (all(publisher.get_subscription_count() >= recorders
+                    for publisher in self._recorded_publishers)
+                and self.count_subscribers(self._command_sub.topic_name) >= recorders + 1)
 
     def _await_command(self) -> None:
         self._awaiting = True

@@ -22,5 +22,10 @@
     # sqlite3 transaction committed): the most a SIGKILL or a power loss can cost [s, wall
     # clock, 0.01..60]. `pam_identify reindex BAG` then makes such a bag complete.
     flush_period: 1.0
+    # Log time of each message: publish (when its publisher sent it, the DDS source timestamp;
+    # under use_sim_time the simulated time /clock held then, so a recorder falling behind
+    # shifts nothing) or receive (this node's clock when it takes the message, as rosbag2;
+    # for publishers on hosts whose clocks are not synchronised).
+    log_time: publish
     # Lockstep runs: log times follow the simulated /clock, like the joint_sim stamps.
     use_sim_time: false

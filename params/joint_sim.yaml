@@ -27,6 +27,11 @@
     start_subscribers: 1
     # lockstep: valve_command publishers to wait for before the first state; >= 0, <= 1000
     start_publishers: 1
+    # lockstep: bag recorders to wait for before the first state: every topic joint_sim
+    #   publishes (valve_applied, muscle_pressure/*, load_torque, /clock) has this many
+    #   subscribers matched, and valve_command this many besides joint_sim, so a recording has
+    #   every message from t = 0; >= 0, <= 1000
+    start_recorders: 0
     # simulated time after which the node stops stepping and reports finished (0: run until
     #   shut down) [s]; >= 0.0, <= 10000000.0
     duration: 0.0

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from conftest import Spinner
-from pam_identify.bag_recorder_node import BagRecorderNode
+from pam_identify.bag_recorder_node import BagRecorderNode, PublishTimeline
 
 pytestmark = pytest.mark.ros
 
@@ -343,9 +343,11 @@ def test_lockstep_run_recorded_on_simulated_time(tmp_path, ros_context, spin_nod
     assert sim.counters['lockstep_timeouts'] == 0
     stamps = [stamp_ns_of(m) for _, m in bag['/joint_states']]
     assert stamps == [k * ts_ns for k in range(51)]
-    # log times are simulated time: at most one period behind the sample's own stamp
-    for log_time, message in bag['/joint_states']:
-        assert 0 <= stamp_ns_of(message) - log_time <= ts_ns
+    # log times are the simulated time /clock held when each message was published: a sample
+    # at its own stamp, the command answering it and the voltage applied from then on too
+    assert [t for t, _ in bag['/joint_states']] == stamps
+    assert [t for t, _ in bag['/valve_command']] == stamps
+    assert [t for t, _ in bag['/valve_applied']] == stamps[:50]
     assert [m.data for _, m in bag['/valve_applied']] == voltages
     assert [m.data for _, m in bag['/valve_command']] == voltages + [5.0]
 
@@ -535,3 +537,56 @@ def test_recorder_warns_of_failed_flushes_throttled_and_keeps_recording(
         warnings[1], warnings
     assert [m.data for _, m in read_bag(tmp_path / 'bag')['/valve_command']] == \
         [float(k) for k in range(40)]
+
+
+def test_publish_timeline_maps_publish_times_to_the_simulated_time_then():
+    timeline = PublishTimeline()
+    assert timeline.at(5) is None and not timeline.settled(5)
+    for k in range(5):                       # /clock k*10 ms published at wall 1000 + 100 k
+        timeline.add(1000 + 100 * k, k * 10_000_000)
+    timeline.add(1150, 99)                   # from another writer, older than the newest: no
+    assert [timeline.at(w) for w in (900, 1000, 1099, 1100, 1399, 1400, 5000)] == [
+        0, 0, 0, 10_000_000, 30_000_000, 40_000_000, 40_000_000]
+    assert timeline.settled(1399) and not timeline.settled(1400)
+
+
+def test_log_times_are_publish_times_when_the_recorder_falls_behind(tmp_path, ros_context,
+                                                                    wait_until):
+    """A backlog of /clock and data taken late: each message still at its simulated time."""
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+
+    ts_ns = 10_000_000
+    recorder = BagRecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')), Parameter('use_sim_time', value=True),
+        Parameter('topics', value=['joint_states', 'valve_command']),
+        Parameter('types', value=['sensor_msgs/msg/JointState', 'std_msgs/msg/Float64']),
+        Parameter('optional_topics', value=['mrls_diagnostics'])])
+    source = rclpy.create_node('sim_source', context=ros_context)
+    clock = source.create_publisher(Clock, '/clock', QOS)
+    states = source.create_publisher(JointState, 'joint_states', QOS)
+    commands = source.create_publisher(Float64, 'valve_command', QOS)
+    assert wait_until(lambda: states.get_subscription_count() == 1
+                      and commands.get_subscription_count() == 1
+                      and clock.get_subscription_count() == 2), 'recorder not matched'
+    count = 300
+    # Published while the recorder is not spun at all: everything waits in its queues, as
+    # when it falls behind the loop; its node clock would stamp all of it with the last /clock.
+    for k in range(count):
+        clock.publish(Clock(clock=rclpy.time.Time(nanoseconds=k * ts_ns).to_msg()))
+        message = joint_state(k)
+        message.header.stamp = rclpy.time.Time(nanoseconds=k * ts_ns).to_msg()
+        states.publish(message)
+        commands.publish(Float64(data=5.0 + 0.01 * k))
+    time.sleep(0.5)
+    with Spinner(ros_context, [recorder, source]):
+        assert wait_until(lambda: recorder.message_count.get('/valve_command') == count
+                          and recorder.message_count.get('/joint_states') == count)
+        recorder.close()
+    bag = read_bag(tmp_path / 'bag')
+    stamps = [k * ts_ns for k in range(count)]
+    assert [stamp_ns_of(m) for _, m in bag['/joint_states']] == stamps
+    assert [t for t, _ in bag['/joint_states']] == stamps
+    assert [t for t, _ in bag['/valve_command']] == stamps
+    assert [m.data for _, m in bag['/valve_command']] == pytest.approx(
+        [5.0 + 0.01 * k for k in range(count)])

@@ -294,3 +294,31 @@ def test_namespace_moves_every_topic_but_clock(ros_context, spin_nodes, wait_unt
             '/clock'} <= set(topics)
     assert '/joint_states' not in topics
     assert sim.counters['lockstep_timeouts'] == 5 and sim.counters['steps'] == 5
+
+
+def test_lockstep_waits_for_the_recorder_of_every_topic(ros_context, spin_nodes, wait_until):
+    """start_recorders: no state before each topic joint_sim publishes has its recorder."""
+    import rclpy
+
+    sim = make_sim(ros_context, mode='lockstep', duration=0.2, start_recorders=1)
+    probe = Probe(ros_context, respond=lambda k, m: 5.0 + 0.1 * (k % 3))
+    # The probe reads joint_states, valve_applied, /clock and the agonist pressure only.
+    spin_nodes(sim, probe.node)
+    time.sleep(1.5)
+    assert not probe.states and sim.counters['steps'] == 0, 'started without its recorder'
+    recorder = rclpy.create_node('late_recorder', context=ros_context)
+    seen: dict[str, list] = {}
+    for kind, topic in ((FluidPressure, 'muscle_pressure/antagonist'),
+                        (Float64, 'load_torque'), (Float64, 'valve_command')):
+        recorder.create_subscription(kind, topic, seen.setdefault(topic, []).append, QOS)
+    spin_nodes(recorder)
+    assert wait_until(lambda: sim.finished, timeout=20.0), sim.counters_line()
+    # 21 states (t = 0 .. 0.2 s), each answered; 20 periods applied
+    assert wait_until(lambda: len(seen['valve_command']) == 21
+                      and len(seen['load_torque']) == 21 and len(probe.applied) == 20)
+    # every message from t = 0: the first state, pressure and command of the run included
+    assert stamp_ns(probe.states[0][1]) == 0
+    assert stamp_ns(seen['muscle_pressure/antagonist'][0]) == 0
+    assert len(seen['muscle_pressure/antagonist']) == 21 and len(probe.pressures) == 21
+    assert [m.data for m in seen['valve_command'][:20]] == pytest.approx(probe.applied)
+    assert sim.counters['lockstep_timeouts'] == 0
