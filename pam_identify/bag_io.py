@@ -350,7 +350,8 @@ def estimate_sample_time(time_ns: np.ndarray, max_jitter: float = 0.5) -> float:
     if median <= 0 or abs(dt[worst] - median) > max_jitter * median:
         raise ValueError(f'sample times are not uniform: period {dt[worst] * 1e-6:.3f} ms at '
                          f'sample {worst + 1} against a median of {median * 1e-6:.3f} ms '
-                         f'(allowed ±{100 * max_jitter:.0f} %)')
+                         f'(allowed ±{100 * max_jitter:.0f} %): samples lost or late; '
+                         'record again, or accept it with a larger max_jitter (--max-jitter)')
     return median * 1e-9
 
 
