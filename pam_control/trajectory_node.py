@@ -16,9 +16,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pam_control.estimator_node import JointStateFilter
 from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, TrajectoryError,
                                     check_config, make_trajectory)
-from pam_sim.cdr import JointStateReader, SerializedTemplate
+from pam_sim.cdr import SerializedTemplate
 from pam_sim.parameters import ConfigError, spec
 from pam_sim.ros_common import RELIABLE_QOS, SENSOR_QOS, Topics, declare_config, run_node
 
@@ -55,11 +56,14 @@ class TrajectoryGeneratorNode(Node):
     ``t0`` with points ``r(t0 + i·Ts)``, i = 0..H). The trajectory's time is the simulation
     time under ``use_sim_time`` (the simulation starts at 0), else the time since the node's
     first sample: the ladder's first step comes 5 s after the start, not at the Unix epoch.
-    Mode ``prbs``: for every ``joint_states`` sample stamped ``t_k`` it publishes
+    Mode ``prbs``: for every usable ``joint_states`` sample stamped ``t_k`` it publishes
     ``valve_command = u_prbs(t_k)``, the voltage to hold over ``[t_k, t_k+1)`` — open loop,
     one command per sample, so a lockstep simulator advances and the run is deterministic for
-    a seed. Shape parameters may be changed at run time; an
-    inconsistent set is refused with a reason.
+    a seed. Usable: a finite position of ``joint_name``, stamped after the last usable sample
+    (:class:`~pam_control.estimator_node.JointStateFilter`, as the estimator and the
+    controller read it); any other message is answered with nothing, counted in
+    :attr:`dropped_states` and warned about (throttled). Shape parameters may be changed at
+    run time; an inconsistent set is refused with a reason.
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -75,6 +79,7 @@ class TrajectoryGeneratorNode(Node):
         self.preview_publisher = self.create_publisher(
             JointTrajectory, Topics.REFERENCE_PREVIEW, RELIABLE_QOS)
         self.valve_publisher = None
+        self._joint: JointStateFilter | None = None
         # Both messages are serialised once and published as bytes with their stamp and values
         # rewritten (hot path: converting the 51-point preview from Python costs ~145 µs).
         ts_ns = round(self.generator.sample_time * 1e9)
@@ -116,6 +121,16 @@ class TrajectoryGeneratorNode(Node):
         """Return the trajectory configuration in force."""
         return self._shape
 
+    @property
+    def dropped_states(self) -> int:
+        """Count the ``joint_states`` messages answered with no command (mode ``prbs``)."""
+        return self._joint.dropped if self._joint is not None else 0
+
+    @property
+    def time_restarts(self) -> int:
+        """Count the new runs seen in the ``joint_states`` stamps (they went back > 1 s)."""
+        return self._joint.restarts if self._joint is not None else 0
+
     def _build(self) -> None:
         self.trajectory = make_trajectory(self._shape)
         self.excitation = PrbsExcitation(self._shape)
@@ -128,7 +143,7 @@ class TrajectoryGeneratorNode(Node):
             return
         self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
         self._command = SerializedTemplate.float64()
-        self._read_state = JointStateReader()
+        self._joint = JointStateFilter(self.generator.joint_name)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS, raw=True)
 
@@ -170,13 +185,17 @@ class TrajectoryGeneratorNode(Node):
     def _on_joint_state(self, data: bytes) -> None:
         if self._shape.mode != 'prbs':
             return
-        try:
-            message = self._read_state(data)
-        except ValueError as err:
-            self.get_logger().warning(f'dropped joint_states: {err}', throttle_duration_sec=5.0)
+        sample, reason = self._joint.accept_bytes(data)
+        if sample is None:
+            # Answering it would put an extra command into the excitation (and a lockstep
+            # simulator's step): the one answer per sample is for the joint's own samples.
+            self.get_logger().warning(
+                f'dropped joint_states ({self._joint.dropped} so far): {reason}',
+                throttle_duration_sec=5.0)
             return
-        t = (message.sec * 1_000_000_000 + message.nanosec) / 1e9
-        self.valve_publisher.publish(self._command.fill(data=self.excitation.voltage(t)))
+        if sample.restarted:
+            self.get_logger().warning(reason)
+        self.valve_publisher.publish(self._command.fill(data=self.excitation.voltage(sample.time)))
 
     def _replaced(self, parameters: list[Parameter]) -> TrajectoryConfig:
         names = {f.name for f in dataclasses.fields(TrajectoryConfig)}

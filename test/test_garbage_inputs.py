@@ -293,3 +293,48 @@ def test_trajectory_generator_prbs_survives_garbage(tmp_path: Path) -> None:
         assert generator.alive(), harness.outputs()
         voltages = [r.message.data for r in observer.received('valve_command')]
     assert all(math.isfinite(v) and 4.7 <= v <= 5.3 for v in voltages), sorted(set(voltages))
+
+
+def test_trajectory_generator_prbs_answers_garbage_with_nothing(tmp_path: Path) -> None:
+    """
+    Unusable states get no valve command from the generator, and it says so.
+
+    Each was answered (~68 extra commands per 50 bad messages in a realtime run), and joint_sim
+    applied and the recorder recorded them in the middle of the excitation.
+    """
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    require_scripts('trajectory_generator')
+    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
+        generator = harness.start('trajectory_generator', params={'mode': 'prbs'})
+        observer.subscribe('valve_command', Float64)
+        states = observer.publisher('joint_states', JointState)
+        assert wait_matched(observer, [states], ['/valve_command'], timeout=60.0), \
+            harness.outputs()
+        stamps: list[float] = []
+
+        def feed(k: int, start: float) -> None:
+            stamps.append(start + 0.01 * k)
+            states.publish(joint_state(0.0, stamps[-1]))
+
+        assert feed_until(lambda k: feed(k, 100.0),
+                          lambda: observer.count('valve_command') >= 5), harness.outputs()
+        last = stamps[-1]
+        garbage = bad_joint_states(last + 1.0) + [
+            ('100 s old', joint_state(0.1, last - 100.0)),
+            ('first stamp again', joint_state(0.1, stamps[0]))]
+        time.sleep(0.2)
+        after = time.monotonic()
+        for _ in range(5):
+            publish_all(states, garbage, pause=0.01)
+        time.sleep(1.0)
+        assert observer.count('valve_command', since=after) == 0, [
+            r.message.data for r in observer.received('valve_command', since=after)]
+        assert generator.wait_for_output(r'dropped joint_states \(\d+ so far\)', 5.0), \
+            generator.output()
+        # and the joint's own samples are answered again
+        assert feed_until(lambda k: feed(k, last + 2.0),
+                          lambda: observer.count('valve_command', since=after) >= 10), \
+            harness.outputs()
+        assert generator.alive(), harness.outputs()

@@ -133,6 +133,53 @@ def test_prbs_mode_one_command_per_sample(ros_context, spin_nodes, wait_until):
     assert probe.references == [] and probe.previews == []
 
 
+def _state(stamp_ns: int, name: str = 'pam_joint', position: float | None = 0.0) -> JointState:
+    from rclpy.time import Time
+    message = JointState(name=[name], position=[] if position is None else [position])
+    message.header.stamp = Time(nanoseconds=stamp_ns).to_msg()
+    return message
+
+
+def test_prbs_mode_answers_only_usable_samples(ros_context, spin_nodes, wait_until):
+    # Each unusable joint_states message was answered with a command as well (~68 extra per
+    # 50 bad ones in a realtime run): recorded and applied, they corrupted the excitation.
+    generator = TrajectoryGeneratorNode(context=ros_context, parameter_overrides=[
+        Parameter('mode', value='prbs'), Parameter('prbs_seed', value=3)])
+    probe = Probe(ros_context)
+    spin_nodes(generator, probe)
+    assert wait_until(lambda: probe.states.get_subscription_count() > 0
+                      and generator.valve_publisher.get_subscription_count() > 0)
+    ts_ns, start_ns = 10_000_000, 200_000_000_000          # the samples' stamps: 200 s + k Ts
+    good = 0
+    bad = 0
+    for k in range(40):
+        stamp = start_ns + k * ts_ns
+        probe.states.publish(_state(stamp))
+        good += 1
+        assert wait_until(lambda: len(probe.commands) >= good, timeout=5.0), f'no command at {k}'
+        if k % 4 == 3:
+            garbage = [JointState(), _state(stamp + ts_ns // 2, name='elbow'),
+                       _state(stamp + ts_ns // 2, position=math.nan),
+                       _state(stamp + ts_ns // 2, position=math.inf),
+                       _state(stamp + ts_ns // 2, position=None),
+                       _state(stamp - 100_000_000_000),      # 100 s old
+                       _state(stamp),                        # its stamp again
+                       _state(stamp - ts_ns // 2)]           # backwards
+            for message in garbage:       # one at a time: the reader is best effort
+                probe.states.publish(message)
+                bad += 1
+                assert wait_until(lambda: generator.dropped_states == bad, timeout=5.0), \
+                    (generator.dropped_states, bad, message)
+    # The answer to each good sample came after the garbage published before it (one
+    # publisher, in order), so every extra answer would be here by now.
+    assert wait_until(lambda: len(probe.commands) > good, timeout=0.5) is False
+    assert len(probe.commands) == good == 40 and bad == 80
+    expected = PrbsExcitation(TrajectoryConfig(mode='prbs', prbs_seed=3)).voltage(
+        200.0 + np.arange(40) * TS)
+    np.testing.assert_array_equal(probe.commands, expected)
+    assert generator.time_restarts == 0
+
+
 def test_runtime_parameter_changes_checked(ros_context):
     generator = TrajectoryGeneratorNode(context=ros_context)
     try:
