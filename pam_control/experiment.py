@@ -57,7 +57,7 @@ from pam_sim.parameters import ConfigError
 
 __all__ = ['ExperimentError', 'LoopTiming', 'RunResult', 'run_scenario', 'write_results',
            'comparison_table', 'experiment', 'main', 'EXECUTORS', 'OPEN_LOOP', 'LAW_VARIANTS',
-           'EXPERIMENT_LAWS']
+           'EXPERIMENT_LAWS', 'run_law']
 
 PROG = 'pam_experiment'
 EXECUTORS = ('events', 'single')
@@ -383,7 +383,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     if executor not in EXECUTORS:
         raise ExperimentError(f'executor must be one of {", ".join(EXECUTORS)}, got {executor!r}')
     open_loop = scenario.open_loop
-    law = OPEN_LOOP if open_loop else (law or scenario.law or 'gpc')
+    law = run_law(scenario, law)
     if law not in EXPERIMENT_LAWS + (OPEN_LOOP,):
         raise ExperimentError(f'law must be one of {", ".join(EXPERIMENT_LAWS)}, got {law!r}')
     node_law, variant = LAW_VARIANTS.get(law, (law, {}))
@@ -651,14 +651,25 @@ def _laws(args: argparse.Namespace) -> list[str | None]:
     return [args.law]
 
 
-def _progress_printer(scenario: Scenario, law: str | None) -> Callable[[float], None]:
-    """Print ``<scenario> [<law>]: t = 7 s of 20 s`` on stderr, at most once a wall second."""
-    label = f'{scenario.name} [{law or scenario.law or "gpc"}]'
+def run_law(scenario: Scenario, law: str | None) -> str:
+    """
+    Name what runs ``scenario`` given ``--law`` ``law``: its output folder and label.
+
+    :data:`OPEN_LOOP` for a PRBS scenario (no controller runs), else ``law``, the scenario's
+    law or ``gpc``.
+    """
+    return OPEN_LOOP if scenario.open_loop else (law or scenario.law or 'gpc')
+
+
+def _progress_printer(scenario: Scenario, law: str | None,
+                      every: float = 1.0) -> Callable[[float], None]:
+    """Print ``<scenario> [<law>]: t = 7 s of 20 s`` on stderr, at most once ``every`` s."""
+    label = f'{scenario.name} [{run_law(scenario, law)}]'
     last = [time.monotonic()]
 
     def report(t: float) -> None:
         now = time.monotonic()
-        if now - last[0] >= 1.0:
+        if now - last[0] >= every:
             last[0] = now
             print(f'{label}: t = {t:.0f} s of {scenario.duration:g} s', file=sys.stderr,
                   flush=True)
@@ -688,8 +699,7 @@ def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
             for law in ([None] if scenario.open_loop else laws):
                 result = run_scenario(
                     scenario, law, model=model, seed=args.seed,
-                    output_dir=args.output / scenario.name / (law or scenario.law or 'gpc')
-                    if not scenario.open_loop else args.output / scenario.name / OPEN_LOOP,
+                    output_dir=args.output / scenario.name / run_law(scenario, law),
                     storage=args.storage, record_bag=not args.no_bag, executor=args.executor,
                     wall_timeout=args.timeout, controller_overrides=overrides,
                     progress=_progress_printer(scenario, law))

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import yaml
 
-from pam_control.experiment import experiment, run_scenario
-from pam_control.scenario import load_scenario, shipped_model_file
+from pam_control.experiment import _progress_printer, experiment, run_law, run_scenario
+from pam_control.scenario import find_scenario, load_scenario, shipped_model_file
 from pam_identify.model_file import load_model, model_from_parameters
 
 pytestmark = pytest.mark.ros
@@ -128,6 +128,20 @@ def test_open_loop_prbs_run(tmp_path):
     assert result.law == 'open_loop' and not result.metrics.diverged
     assert set(np.round(result.series.voltage, 6)) == {4.8, 5.2}
     assert result.series.parameters.size == 0
+
+
+def test_progress_lines_name_what_runs(tmp_path, capsys):
+    # prbs_identification runs open loop, into <output>/prbs_identification/open_loop, but its
+    # progress lines said [gpc] (its law is '', so the default law's name was shown).
+    prbs = find_scenario('prbs_identification')
+    step = load_scenario(_scenario(tmp_path))
+    for scenario, law in ((prbs, None), (prbs, 'pid'), (step, None), (step, 'gpc')):
+        _progress_printer(scenario, law, every=0.0)(1.0)
+    assert capsys.readouterr().err.splitlines() == [
+        f'prbs_identification [open_loop]: t = 1 s of {prbs.duration:g} s',
+        f'prbs_identification [open_loop]: t = 1 s of {prbs.duration:g} s',
+        'short_step [pid]: t = 1 s of 3 s', 'short_step [gpc]: t = 1 s of 3 s']
+    assert run_law(prbs, 'pid') == 'open_loop' and run_law(step, None) == 'pid'
 
 
 def test_cli_compare_writes_metrics_and_plots(tmp_path):
