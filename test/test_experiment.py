@@ -187,6 +187,24 @@ def test_cli_errors_one_line_exit_2(tmp_path, capsys, arguments, message):
     assert not (tmp_path / 'out' / 'metrics.json').exists()
 
 
+@pytest.mark.parametrize('option', ['--model', None])
+def test_malformed_yaml_is_one_line_naming_file_and_place(tmp_path, capsys, option):
+    # A malformed --model printed PyYAML's 8-line message; a binary file a traceback.
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('model:\n  a: [1, 2\n  b: {\n')
+    binary = tmp_path / 'binary.yaml'
+    binary.write_bytes(b'\x89PNG\r\n')
+    what = 'model file' if option else 'scenario'
+    for path, problem in (
+            (bad, "not valid YAML: line 3, column 4: expected ',' or ']', but got ':' (while "
+                  'parsing a flow sequence from line 2, column 6)'),
+            (binary, 'not a text file (byte 0 is not UTF-8)')):
+        arguments = ['ladder', option, str(path)] if option else [str(path)]
+        assert experiment(arguments + ['--output', str(tmp_path / 'out')]) == 2
+        assert capsys.readouterr().err.splitlines() == [
+            f'pam_experiment: error: {what} {path}: {problem}']
+
+
 def test_node_refusing_a_parameter_is_one_line(tmp_path, capsys):
     path = _scenario(tmp_path, duration=1.0, estimator={'forgetting_factor': 7.0})
     assert experiment([str(path), '--no-bag', '--output', str(tmp_path / 'out')]) == 2

@@ -98,6 +98,25 @@ def test_bad_files_are_refused(tmp_path, body, message):
         load_scenario(path)
 
 
+@pytest.mark.parametrize('body, message', [
+    ('scenario:\n  name: custom\n  duration: [1.0\n  seed: {\n',
+     "not valid YAML: line 4, column 7: expected ',' or ']', but got ':' (while parsing a "
+     'flow sequence from line 3, column 13)'),
+    ('scenario:\n  name: "custom\n', 'not valid YAML: line 3, column 1: found unexpected end '
+     'of stream (while scanning a quoted scalar from line 2, column 9)'),
+    ('scenario: 1\n extra: 2\n', 'not valid YAML: line 2, column 7: mapping values are not '
+     'allowed here'),
+    (b'\xff\xfe scenario', 'not a text file (byte 0 is not UTF-8)'),
+])
+def test_malformed_file_is_one_line_naming_the_file_and_place(tmp_path, body, message):
+    # PyYAML's own text took 4-8 lines; a file not in UTF-8 raised UnicodeDecodeError.
+    path = tmp_path / 'custom.yaml'
+    path.write_bytes(body if isinstance(body, bytes) else body.encode())
+    with pytest.raises(ScenarioError) as raised:
+        load_scenario(path)
+    assert str(raised.value) == f'scenario {path}: {message}'
+
+
 def test_missing_scenario_names_the_known_ones(tmp_path):
     with pytest.raises(ScenarioError, match='known: .*ladder'):
         find_scenario('no_such_run')
