@@ -48,8 +48,8 @@ import numpy as np
 
 from pam_control.metrics import TrackingMetrics, evaluate
 from pam_control.plots import RunSeries, plot_comparison, plot_run
-from pam_control.scenario import (LAWS, Scenario, ScenarioError, YamlFileError, find_scenario,
-                                  read_yaml, shipped_model_file)
+from pam_control.scenario import (LAWS, Scenario, ScenarioError, find_scenario,
+                                  shipped_model_file)
 from pam_control.trajectory import TrajectoryConfig, make_trajectory
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, load_model, model_to_parameters
@@ -676,17 +676,6 @@ def _progress_printer(scenario: Scenario, law: str | None,
     return report
 
 
-def _read_model(path: Path) -> ArxModel:
-    """:func:`load_model`, with a file that is no YAML text said in one line (where, what)."""
-    try:
-        read_yaml(path)
-    except YamlFileError as err:
-        raise ExperimentError(f'model file {err}') from None
-    except OSError:
-        pass                  # load_model says it
-    return load_model(path)
-
-
 def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
     """Run the CLI with arguments ``argv``; return the exit code."""
     out = out or sys.stdout
@@ -701,7 +690,7 @@ def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
                 s.open_loop for s in scenarios):
             print(f'no --model: starting from the simulated joint\'s model {model_file}',
                   file=out, flush=True)
-        model = _read_model(model_file) if model_file else None
+        model = load_model(model_file) if model_file else None
         if args.fixed_model and model is None:
             raise ExperimentError('--fixed-model needs --model (no shipped model found)')
         overrides = {'adaptive': False} if args.fixed_model else {}

@@ -34,17 +34,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
-
 from pam_control.metrics import MetricsConfig
 from pam_control.trajectory import TrajectoryConfig, check_config
 from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, validate
 from pam_sim.plant import PamJointParams
+from pam_sim.yaml_file import YamlFileError, read_yaml
 
-__all__ = ['ScenarioError', 'YamlFileError', 'Scenario', 'LAWS', 'DISTURBANCE_KEYS',
+__all__ = ['ScenarioError', 'Scenario', 'LAWS', 'DISTURBANCE_KEYS',
            'params_dirs', 'shipped_model_file', 'load_scenario', 'find_scenario',
-           'scenario_names', 'read_yaml', 'yaml_problem']
+           'scenario_names']
 
 LAWS = ('mvc', 'gpc', 'pid')
 DISTURBANCE_KEYS = ('load_times', 'load_torques', 'load_durations', 'load_ramps',
@@ -57,57 +56,6 @@ _SECTIONS = ('name', 'description', 'figure', 'duration', 'seed', 'law', 'trajec
 
 class ScenarioError(ValueError):
     """A scenario file is missing, unreadable or inconsistent (the message names it)."""
-
-
-class YamlFileError(ValueError):
-    """A file is not YAML text (one line: the file, then where and what is wrong)."""
-
-    def __init__(self, path: Path, problem: str) -> None:
-        super().__init__(f'{path}: {problem}')
-        self.path = path
-        self.problem = problem
-
-
-def _mark(mark: Any) -> str:
-    return '' if mark is None else f'line {mark.line + 1}, column {mark.column + 1}'
-
-
-def yaml_problem(error: yaml.YAMLError) -> str:
-    """
-    Say in one line where and what ``error`` is (PyYAML's own text takes up to 8 lines).
-
-    E.g. ``line 2, column 2: expected ',' or ']', but got ':' (while parsing a flow sequence
-    from line 1, column 4)``; lines and columns count from 1, as editors do.
-    """
-    if not isinstance(error, yaml.MarkedYAMLError) or not error.problem:
-        return ' '.join(str(error).split())
-    where = _mark(error.problem_mark)
-    text = f'{where}: {error.problem}' if where else error.problem
-    if error.context:
-        since = _mark(error.context_mark)
-        text += f' ({error.context}{f" from {since}" if since else ""})'
-    return ' '.join(text.split())
-
-
-def read_yaml(path: Path | str) -> Any:
-    """
-    Return the document of the YAML file ``path``.
-
-    Raises
-    ------
-    OSError
-        The file cannot be read.
-    YamlFileError
-        It is not UTF-8 text, or not valid YAML (:func:`yaml_problem` says where).
-
-    """
-    path = Path(path)
-    try:
-        return yaml.safe_load(path.read_text())
-    except UnicodeDecodeError as err:
-        raise YamlFileError(path, f'not a text file (byte {err.start} is not UTF-8)') from None
-    except yaml.YAMLError as err:
-        raise YamlFileError(path, f'not valid YAML: {yaml_problem(err)}') from None
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ import numpy as np
 import yaml
 
 from pam_identify.arx import ArxModel, ModelError
+from pam_sim.yaml_file import YamlFileError, read_yaml
 
 __all__ = ['MODEL_PARAMETER_PREFIX', 'model_to_parameters', 'model_from_parameters',
            'save_model', 'load_model']
@@ -119,9 +120,11 @@ def save_model(path: Path | str, model: ArxModel, comment: str = '') -> None:
 def load_model(path: Path | str) -> ArxModel:
     """Read a model written by :func:`save_model` (or any params file holding ``model:``)."""
     try:
-        document = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as err:
+        document = read_yaml(path)
+    except OSError as err:
         raise ModelError(f'Could not read model file {path}: {err}') from None
+    except YamlFileError as err:
+        raise ModelError(f'model file {err}') from None
     if not isinstance(document, dict):
         raise ModelError(f'{path} is not a ROS 2 parameter file')
     for node_section in document.values():

@@ -79,3 +79,16 @@ def test_a_quoted_false_in_a_file_is_one_clear_error(tmp_path) -> None:
     assert str(refused.value) == "model.integrator must be true or false, got 'false'"
     path.write_text(path.read_text().replace("integrator: 'false'", 'integrator: false'))
     assert load_model(path).integrator is False
+
+
+@pytest.mark.parametrize('content, fragment', [
+    (b'/**:\n  ros__parameters:\n    model: {a: [1, 2}\n', 'not valid YAML: line 3, column'),
+    (b'\xff\xfe model', 'not a text file'),
+], ids=['malformed', 'binary'])
+def test_unreadable_model_file_is_one_line(tmp_path, content: bytes, fragment: str) -> None:
+    path = tmp_path / 'model.yaml'
+    path.write_bytes(content)
+    with pytest.raises(ModelError) as caught:
+        load_model(path)
+    assert fragment in str(caught.value) and str(path) in str(caught.value)
+    assert '\n' not in str(caught.value)
