@@ -168,11 +168,14 @@ def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, isolated_ros
         [0.001 * k for k in range(count)]
 
 
-def test_subprocess_sigterm_racing_the_wait_set_exits_0(tmp_path, ros_subprocess_env):
+def test_subprocess_signal_racing_the_wait_set_exits_0(tmp_path, ros_subprocess_env):
     # The shortest discovery period (and a topic never published) keeps the spin loop
-    # rebuilding its wait set and calling the graph: SIGTERM then often shuts the context down
-    # between spin's ok() check and the wait set, or in the callback (RCLError before the fix).
-    for attempt in range(5):
+    # rebuilding its wait set and calling the graph: SIGTERM/SIGINT then often shuts the
+    # context down between spin's ok() check and the wait set, or in the callback (RCLError
+    # before the fix). The bag is closed after the context is down: a logger call then also
+    # tried /rosout ("Failed to publish log message to rosout" on every stop, before).
+    for attempt in range(6):
+        sig = (signal.SIGTERM, signal.SIGINT)[attempt % 2]
         bag = tmp_path / f'bag{attempt}'
         process = start_recorder(ros_subprocess_env, bag, 'mcap', 'topics:=[valve_command]',
                                  'types:=[std_msgs/msg/Float64]',
@@ -183,7 +186,7 @@ def test_subprocess_sigterm_racing_the_wait_set_exits_0(tmp_path, ros_subprocess
                 started.append(process.stderr.readline())
                 assert started[-1], f'the recorder ended before recording: {started}'
             time.sleep(0.05 * attempt)
-            process.send_signal(signal.SIGTERM)
+            process.send_signal(sig)
             _, stderr = process.communicate(timeout=20.0)
         finally:
             if process.poll() is None:
@@ -191,6 +194,7 @@ def test_subprocess_sigterm_racing_the_wait_set_exits_0(tmp_path, ros_subprocess
                 process.communicate()
         assert process.returncode == 0, stderr
         assert 'Traceback' not in stderr and 'closed: 0 message(s)' in stderr, stderr
+        assert 'rosout' not in stderr, stderr
         assert read_bag(bag) == {}                 # complete: metadata written, readable
 
 

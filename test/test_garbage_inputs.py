@@ -265,42 +265,13 @@ def test_controller_survives_garbage(tmp_path: Path) -> None:
         assert text in output, text
 
 
-def test_trajectory_generator_prbs_survives_garbage(tmp_path: Path) -> None:
-    """
-    Garbage states to the trajectory generator never kill it.
-
-    In prbs mode the generator answers each joint_states with a command: garbage states
-    (empty, wrong joint, NaN, stamps backwards) never kill it or push the valve out of range.
-    """
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
-
-    require_scripts('trajectory_generator')
-    with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
-        generator = harness.start('trajectory_generator', params={'mode': 'prbs'})
-        observer.subscribe('valve_command', Float64)
-        states = observer.publisher('joint_states', JointState)
-        assert wait_matched(observer, [states], ['/valve_command'], timeout=60.0), \
-            harness.outputs()
-        # Feed until the answers arrive (both directions matched), then garbage, then again.
-        feed_until(lambda k: states.publish(joint_state(0.0, 100.0 + 0.01 * k)),
-                   lambda: observer.count('valve_command') >= 5)
-        publish_all(states, bad_joint_states(200.0))
-        after = time.monotonic()
-        assert feed_until(lambda k: states.publish(joint_state(0.0, 201.0 + 0.01 * k)),
-                          lambda: observer.count('valve_command', since=after) >= 10), \
-            harness.outputs()
-        assert generator.alive(), harness.outputs()
-        voltages = [r.message.data for r in observer.received('valve_command')]
-    assert all(math.isfinite(v) and 4.7 <= v <= 5.3 for v in voltages), sorted(set(voltages))
-
-
 def test_trajectory_generator_prbs_answers_garbage_with_nothing(tmp_path: Path) -> None:
     """
-    Unusable states get no valve command from the generator, and it says so.
+    Unusable states get no valve command from the generator, and it says so; it lives on.
 
-    Each was answered (~68 extra commands per 50 bad messages in a realtime run), and joint_sim
-    applied and the recorder recorded them in the middle of the excitation.
+    In prbs mode the generator answers each usable joint_states with a PRBS command in range.
+    Each unusable one was answered too (~68 extra commands per 50 bad messages in a realtime
+    run), and joint_sim applied and the recorder recorded them in the middle of the excitation.
     """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
@@ -338,3 +309,5 @@ def test_trajectory_generator_prbs_answers_garbage_with_nothing(tmp_path: Path) 
                           lambda: observer.count('valve_command', since=after) >= 10), \
             harness.outputs()
         assert generator.alive(), harness.outputs()
+        voltages = [r.message.data for r in observer.received('valve_command')]
+    assert all(math.isfinite(v) and 4.7 <= v <= 5.3 for v in voltages), sorted(set(voltages))

@@ -50,11 +50,6 @@ class Probe(Node):
     def publish_clock(self, k: int) -> None:
         self.clock.publish(Clock(clock=_time_msg(k)))
 
-    def publish_state(self, k: int) -> None:
-        message = JointState(name=['pam_joint'], position=[0.0], velocity=[0.0])
-        message.header.stamp = _time_msg(k)
-        self.states.publish(message)
-
 
 def _time_msg(k: int):
     from rclpy.time import Time
@@ -116,23 +111,6 @@ def test_on_the_system_clock_the_trajectory_starts_at_the_first_sample(
     assert positions[0] == 0.0 and math.degrees(positions[-1]) == pytest.approx(20.0)
 
 
-def test_prbs_mode_one_command_per_sample(ros_context, spin_nodes, wait_until):
-    generator = TrajectoryGeneratorNode(context=ros_context, parameter_overrides=[
-        Parameter('mode', value='prbs'), Parameter('prbs_seed', value=5)])
-    probe = Probe(ros_context)
-    spin_nodes(generator, probe)
-    assert wait_until(lambda: probe.states.get_subscription_count() > 0
-                      and generator.valve_publisher.get_subscription_count() > 0)
-    for k in range(200):
-        probe.publish_state(k)
-        assert wait_until(lambda: len(probe.commands) > k, timeout=5.0), f'no command at {k}'
-    expected = PrbsExcitation(TrajectoryConfig(mode='prbs', prbs_seed=5)).voltage(
-        np.arange(200) * TS)
-    np.testing.assert_array_equal(probe.commands, expected)
-    assert set(probe.commands) == {4.8, 5.2}
-    assert probe.references == [] and probe.previews == []
-
-
 def _state(stamp_ns: int, name: str = 'pam_joint', position: float | None = 0.0) -> JointState:
     from rclpy.time import Time
     message = JointState(name=[name], position=[] if position is None else [position])
@@ -140,9 +118,10 @@ def _state(stamp_ns: int, name: str = 'pam_joint', position: float | None = 0.0)
     return message
 
 
-def test_prbs_mode_answers_only_usable_samples(ros_context, spin_nodes, wait_until):
-    # Each unusable joint_states message was answered with a command as well (~68 extra per
-    # 50 bad ones in a realtime run): recorded and applied, they corrupted the excitation.
+def test_prbs_mode_answers_each_usable_sample_once(ros_context, spin_nodes, wait_until):
+    # One PRBS command per good sample, nothing else published. Each unusable joint_states
+    # message was answered with a command as well (~68 extra per 50 bad ones in a realtime
+    # run): recorded and applied, they corrupted the excitation.
     generator = TrajectoryGeneratorNode(context=ros_context, parameter_overrides=[
         Parameter('mode', value='prbs'), Parameter('prbs_seed', value=3)])
     probe = Probe(ros_context)
@@ -177,6 +156,8 @@ def test_prbs_mode_answers_only_usable_samples(ros_context, spin_nodes, wait_unt
     expected = PrbsExcitation(TrajectoryConfig(mode='prbs', prbs_seed=3)).voltage(
         200.0 + np.arange(40) * TS)
     np.testing.assert_array_equal(probe.commands, expected)
+    assert set(probe.commands) == {4.8, 5.2}
+    assert probe.references == [] and probe.previews == []
     assert generator.time_restarts == 0
 
 
