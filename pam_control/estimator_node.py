@@ -376,6 +376,7 @@ class MrlsEstimatorNode(Node):
         # (y(k), u) paired with a late voltage, updated once the next voltage confirms it.
         self._tentative: tuple[float, float] | None = None
         self._last_stamp: float | None = None   # stamp of the previous accepted sample [s]
+        self._sample_time = model.sample_time   # [s], the model's (fixed over the node's life)
         self._max_gap = MAX_STAMP_GAP * model.sample_time
         self._published = 0                     # arx_params published so far
         self.dropped_inputs = 0
@@ -427,7 +428,7 @@ class MrlsEstimatorNode(Node):
 
     def _check_rate(self, interval: float) -> None:
         """Warn when samples keep coming at another period than the model's ``sample_time``."""
-        ts = self._estimator.model.sample_time
+        ts = self._sample_time
         self._off_rate = self._off_rate + 1 if abs(interval - ts) > 0.25 * ts else 0
         if self._off_rate == RATE_MISMATCH_SAMPLES:
             self.get_logger().warning(
