@@ -126,6 +126,10 @@ class IdentificationData:
         ``'header.stamp'`` or ``'log time'``.
     dropped_leading : int
         Output samples dropped because no input preceded them.
+    held_periods : int
+        Sample periods after the first with no input message of their own, whose ``u`` is the
+        one before held (0 when every command answered its sample; more: messages lost, for
+        instance by a recorder that fell behind, or an input slower than the samples).
 
     """
 
@@ -140,6 +144,7 @@ class IdentificationData:
     output_topic: str
     output_time_source: str
     dropped_leading: int
+    held_periods: int = 0
 
     @property
     def samples(self) -> int:
@@ -373,9 +378,10 @@ def zoh_align(output_time_ns: np.ndarray, input_time_ns: np.ndarray, input_value
 
     Returns
     -------
-    (int, numpy.ndarray)
-        ``k0``, the first output sample that has an input (earlier ones are dropped), and
-        ``u(k)`` for ``k = k0 .. N-1``.
+    (int, numpy.ndarray, int)
+        ``k0``, the first output sample that has an input (earlier ones are dropped),
+        ``u(k)`` for ``k = k0 .. N-1``, and how many of the periods ``k0+1 .. N-1`` have no
+        input of their own (the one before held).
 
     """
     t = np.asarray(output_time_ns, dtype=np.int64)
@@ -383,7 +389,8 @@ def zoh_align(output_time_ns: np.ndarray, input_time_ns: np.ndarray, input_value
     index = np.searchsorted(np.asarray(input_time_ns, dtype=np.int64), boundaries,
                             side='left') - 1
     k0 = int(np.argmax(index >= 0)) if np.any(index >= 0) else t.size
-    return k0, np.asarray(input_values, dtype=float)[index[k0:]]
+    held = int(np.count_nonzero(np.diff(index[k0:]) == 0))
+    return k0, np.asarray(input_values, dtype=float)[index[k0:]], held
 
 
 def read_identification_data(path: Path | str, *, input_topic: str = 'valve_command',
@@ -428,7 +435,7 @@ def read_identification_data(path: Path | str, *, input_topic: str = 'valve_comm
                              f'{out.time_ns[-1] * 1e-9:.3f} s) do not overlap: two clocks? '
                              '(record a lockstep run with use_sim_time: true)')
     sample_ns = int(round(float(np.median(np.diff(out.time_ns)))))
-    k0, u_volts = zoh_align(out.time_ns, inp.time_ns, inp.values, sample_ns)
+    k0, u_volts, held = zoh_align(out.time_ns, inp.time_ns, inp.values, sample_ns)
     y = out.values[k0:]
     times = out.time_ns[k0:]
     if y.size < min_samples:
@@ -449,4 +456,5 @@ def read_identification_data(path: Path | str, *, input_topic: str = 'valve_comm
     return IdentificationData(
         u=u_volts - input_offset, y=y, time=(times - times[0]) * 1e-9, sample_time=sample_time,
         input_offset=input_offset, path=str(path), joint=joint, input_topic=inp.topic,
-        output_topic=out.topic, output_time_source=out.time_source, dropped_leading=k0)
+        output_topic=out.topic, output_time_source=out.time_source, dropped_leading=k0,
+        held_periods=held)

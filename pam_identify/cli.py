@@ -232,6 +232,11 @@ def _print_summary(stream: TextIO, results: dict[str, Any], data: Identification
     print(f'{data.path}: {data.samples} samples, Ts = {data.sample_time * 1e3:.4g} ms, '
           f'y = {data.output_topic} {data.joint} [rad] at {data.output_time_source}, '
           f'u = {data.input_topic} - {data.input_offset:g} V', file=stream)
+    if data.held_periods:
+        print(f'note: {data.held_periods} of {data.samples - 1} sample periods have no '
+              f'{data.input_topic} message of their own, u held from the one before (messages '
+              'lost, e.g. by a recorder that fell behind, or an input slower than the samples)',
+              file=stream)
     for name, result in results.items():
         model = result.model
         fit = fit_percent(data.y, simulate_model(model, data))

@@ -137,7 +137,8 @@ def summarize(results: Mapping[str, Any], data: IdentificationData,
         'output_unit': 'rad', 'input_unit': 'V', 'input_offset': data.input_offset,
         'bag': data.path, 'joint': data.joint,
         'topics': {'input': data.input_topic, 'output': data.output_topic},
-        'dropped_leading_samples': data.dropped_leading, 'model_file_method': chosen,
+        'dropped_leading_samples': data.dropped_leading, 'held_periods': data.held_periods,
+        'model_file_method': chosen,
     }
     if validation is not None:
         document['validation'] = {'bag': validation.path, 'samples': validation.samples,
