@@ -461,6 +461,7 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
         simulator_parameters = (
             [('plant', 'pam'), ('mode', 'lockstep'), ('seed', scenario.seed),
              ('duration', scenario.duration), ('start_subscribers', readers),
+             ('start_settle', 0.0),
              ('start_publishers', 1)]
             + _plant_parameters(scenario.plant) + _disturbance_parameters(scenario.disturbance)
             + list((simulator_overrides or {}).items()))

@@ -48,7 +48,7 @@ DISTURBANCE_ARRAYS = {
 }
 #: Parameters that only take effect at start (run-time changes are refused with this reason).
 FIXED_AT_START = ('plant', 'mode', 'seed', 'joint_name', 'frame_id', 'start_subscribers',
-                  'start_publishers', 'start_recorders')
+                  'start_publishers', 'start_recorders', 'start_settle')
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,10 @@ class JointSimSettings:
         'publishes (valve_applied, muscle_pressure/*, load_torque, /clock) has this many '
         'subscribers matched, and valve_command this many besides joint_sim, so a recording '
         'has every message from t = 0', 0, 1000))
+    start_settle: float = field(default=0.2, metadata=spec(
+        's', 'lockstep: wall-clock time the start condition must hold before the first state '
+        '(a peer in another process may see the match a little after joint_sim does, and miss '
+        'sample 0; 0 in one process)', 0.0, 60.0))
     duration: float = field(default=0.0, metadata=spec(
         's', 'simulated time after which the node stops stepping and reports finished '
         '(0: run until shut down)', 0.0, 1e7))
@@ -188,6 +192,7 @@ class JointSimNode(Node):
         self._watchdog_active = False
         self._commands_in_period = 0
         self._started = False
+        self._ready_since: float | None = None   # monotonic [s] the start condition holds from
         self._awaiting = False
         self._awaiting_since = 0.0
         self._timer = None
@@ -383,7 +388,12 @@ class JointSimNode(Node):
         if self.finished:
             return
         if not self._started:
-            if self._ready():
+            if not self._ready():
+                self._ready_since = None
+            elif self._ready_since is None:
+                self._ready_since = time.monotonic()
+            if self._ready_since is not None and \
+                    time.monotonic() - self._ready_since >= self._config.settings.start_settle:
                 self._start()
             return
         if self._awaiting and \

@@ -32,6 +32,10 @@
     #   subscribers matched, and valve_command this many besides joint_sim, so a recording has
     #   every message from t = 0; >= 0, <= 1000
     start_recorders: 0
+    # lockstep: wall-clock time the start condition must hold before the first state (a peer
+    #   in another process may see the match a little after joint_sim does, and miss sample 0;
+    #   0 in one process) [s]; >= 0.0, <= 60.0
+    start_settle: 0.2
     # simulated time after which the node stops stepping and reports finished (0: run until
     #   shut down) [s]; >= 0.0, <= 10000000.0
     duration: 0.0

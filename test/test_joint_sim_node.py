@@ -322,3 +322,17 @@ def test_lockstep_waits_for_the_recorder_of_every_topic(ros_context, spin_nodes,
     assert len(seen['muscle_pressure/antagonist']) == 21 and len(probe.pressures) == 21
     assert [m.data for m in seen['valve_command'][:20]] == pytest.approx(probe.applied)
     assert sim.counters['lockstep_timeouts'] == 0
+
+
+def test_lockstep_start_condition_must_hold_for_start_settle(ros_context, spin_nodes,
+                                                             wait_until):
+    """start_settle: the first state waits until the peers have been there that long."""
+    sim = make_sim(ros_context, mode='lockstep', duration=0.1, start_settle=1.0)
+    probe = Probe(ros_context, respond=lambda k, m: 5.0)
+    spin_nodes(sim, probe.node)
+    assert wait_until(lambda: sim._ready_since is not None, timeout=20.0)
+    matched = time.monotonic()
+    assert wait_until(lambda: probe.states, timeout=20.0)
+    assert time.monotonic() - matched >= 0.9           # not at once: a second later
+    assert wait_until(lambda: sim.finished, timeout=20.0), sim.counters_line()
+    assert sim.counters['lockstep_timeouts'] == 0
