@@ -13,11 +13,7 @@ import pytest
 from pam_identify.bag_io import read_identification_data
 from pam_identify.identification import identify
 
-# Slow (left out of CI): it failed in 4 of 16 runs at the end of the fourth session — the
-# recorder subscribed to valve_command (graph discovery) but recorded none of it (3 runs), or
-# logged one joint_states off the sample grid (1 run); the same three commands by hand gave
-# complete bags in 4 of 4 runs. Not understood yet.
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = pytest.mark.ros
 
 DURATION = 8.0      # s simulated (README: 40 s); lockstep runs it in about a second
 TS_NS = 10_000_000
@@ -38,7 +34,8 @@ def record_by_hand(bag: Path, env: dict, logs: Path) -> str:
         generator = start('trajectory_generator', '-p', 'mode:=prbs', '-p',
                           'prbs_bit_time:=0.06', '-p', 'use_sim_time:=true')
         sim = start('joint_sim', '-p', 'mode:=lockstep', '-p', f'duration:={DURATION}',
-                    '-p', 'start_subscribers:=2', '-p', 'start_recorders:=1', '-p', 'seed:=1')
+                    '-p', 'start_subscribers:=2', '-p', 'start_recorders:=1',
+                    '-p', 'start_settle:=3.5', '-p', 'seed:=1')
         assert sim.wait(timeout=60) == 0, (logs / 'joint_sim.log').read_text()
         for process in (recorder, generator):
             process.send_signal(signal.SIGINT)
