@@ -191,12 +191,12 @@ def model_from_labelled(values: dict[str, float], template: ArxModel) -> ArxMode
     return dataclasses.replace(template, a=a, b=b, offset=offset, covariance=None)
 
 
-#: |coefficient| of an accepted arx_params at most (MrlsConfig.max_abs_parameter's default).
-MAX_ABS_COEFFICIENT = 1e6
-#: |angle| of an accepted joint state or set-point at most [rad]: a turn. The estimator's
-#: core has the same bound (MrlsConfig.max_abs_output); a law fed 1e300 rad would sit on a
-#: valve rail for many seconds while its history forgets it.
-MAX_ABS_POSITION = 2.0 * math.pi
+#: |coefficient| of an accepted arx_params at most: the core's divergence bound (1e6).
+MAX_ABS_COEFFICIENT = MrlsConfig.max_abs_parameter
+#: |angle| of an accepted joint state or set-point at most [rad]: the core's plausibility
+#: bound, a turn (2π); a law fed 1e300 rad would sit on a valve rail for many seconds while
+#: its history forgets it.
+MAX_ABS_POSITION = MrlsConfig.max_abs_output
 
 #: Stamps this much earlier than the previous one, RESTART_SAMPLES in a row and increasing,
 #: start a new run (joint_sim restarted, /clock reset); a single one is an old message [s].
