@@ -92,18 +92,26 @@ def fit_least_squares(u: np.ndarray, y: np.ndarray, structure: ModelStructure, d
     """
     if not 0 <= delay <= max_delay:
         raise IdentificationError(f'delay must lie in 0..{max_delay}, got {delay}')
-    start = _window_start(structure, max_delay)
-    phi, target = regression(u, y, structure, delay, start)
-    rows, p = phi.shape
-    if rows <= p:
-        raise IdentificationError(f'need more than {p + start} samples for least squares, '
-                                  f'got {np.size(y)}')
+    phi, target = _window_regression(u, y, structure, delay, max_delay)
+    p = phi.shape[1]
     theta, _, rank, _ = np.linalg.lstsq(phi, target, rcond=None)
     if rank < p:
         raise IdentificationError(
             f'the regression is rank deficient (rank {rank} < {p}): the input does not excite '
             'the model (constant or too short?)')
     return _fit_of(phi, target, structure, theta, delay)
+
+
+def _window_regression(u: np.ndarray, y: np.ndarray, structure: ModelStructure, delay: int,
+                       max_delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`regression` over the window shared by every delay, with more rows than θ."""
+    start = _window_start(structure, max_delay)
+    phi, target = regression(u, y, structure, delay, start)
+    rows, p = phi.shape
+    if rows <= p:
+        raise IdentificationError(f'need more than {p + start} samples for least squares, '
+                                  f'got {np.size(y)}')
+    return phi, target
 
 
 def _fit_of(phi: np.ndarray, target: np.ndarray, structure: ModelStructure, theta: np.ndarray,
@@ -131,10 +139,7 @@ def equation_error_fit(u: np.ndarray, y: np.ndarray, structure: ModelStructure,
     the estimator would start from ``C0 = initial_covariance·I`` and its first samples would
     throw the model about.
     """
-    phi, target = regression(u, y, structure, delay, _window_start(structure, max_delay))
-    if phi.shape[0] <= phi.shape[1]:
-        raise IdentificationError(f'need more than {phi.shape[1]} regression rows, '
-                                  f'got {phi.shape[0]}')
+    phi, target = _window_regression(u, y, structure, delay, max_delay)
     return _fit_of(phi, target, structure, np.asarray(theta, dtype=float), delay)
 
 
