@@ -8,14 +8,17 @@ the algorithms import neither.
 from __future__ import annotations
 
 import array
+import contextlib
 import dataclasses
 import gc
 import inspect
 import math
 import os
+import signal
 import sys
 import tempfile
-from typing import Any, Callable
+import threading
+from typing import Any, Callable, Iterator
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -212,9 +215,34 @@ class _ShutdownSafeExecutor(SingleThreadedExecutor):
     _sigint_gc = None
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """
+    Hold SIGINT and SIGTERM back while an executor is built (main thread; elsewhere nothing).
+
+    A signal that shuts the context down in the middle of ``Executor.__init__`` leaves a half
+    built ``SignalHandlerGuardCondition`` whose ``__del__`` prints an AttributeError traceback
+    (rclpy 7.1; seen once in a CI run of the recorder's signal race test). Held, the signal is
+    delivered right after, and the spin loop then sees the context shut down; a context a
+    signal shut down before is not built upon at all (the same traceback).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def spin_single_threaded(node: Node) -> None:
     """``rclpy.spin(node)``: the ``SingleThreadedExecutor`` until the context shuts down."""
-    executor = _ShutdownSafeExecutor(context=node.context)
+    with _signals_held():
+        if not node.context.ok():       # a signal came first: nothing to spin
+            return
+        executor = _ShutdownSafeExecutor(context=node.context)
     try:
         executor.add_node(node)
         while node.context.ok():
@@ -233,7 +261,10 @@ def spin_events(node: Node, until: Future | None = None) -> None:
     :data:`SHUTDOWN_POLL`, between which the signal handlers of ``rclpy.init`` shut the context
     down.
     """
-    executor = EventsExecutor(context=node.context)
+    with _signals_held():
+        if not node.context.ok():       # a signal came first: nothing to spin
+            return
+        executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     until = until if until is not None else Future()
     try:
