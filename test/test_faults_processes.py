@@ -306,6 +306,14 @@ def schedule_steps(loop: Loop, client: ParameterClient, steps: list[float],
     return steps
 
 
+def _after_kill(observer: Observer, killed_at: float) -> str:
+    """What the observer received since the kill (for the failure message)."""
+    lines = [f'since the kill: {observer.count(topic, killed_at)} {topic}'
+             for topic in ('joint_states', 'valve_applied', 'valve_command')]
+    applied = [r.message.data for r in observer.received('valve_applied', since=killed_at)]
+    return '\n'.join(lines + [f'last valve_applied: {applied[-5:]}', ''])
+
+
 def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> None:
     """
     A killed controller over four processes.
@@ -330,7 +338,7 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
         assert observer.wait_for(
             lambda: any(r.message.data == 5.0
                         for r in observer.received('valve_applied', since=killed_at)),
-            COMMAND_TIMEOUT + 2.0), harness.outputs()
+            COMMAND_TIMEOUT + 2.0), _after_kill(observer, killed_at) + harness.outputs()
         centred = next(r.time for r in observer.received('valve_applied', since=killed_at)
                        if r.message.data == 5.0)
         # Simulated time of the first state after 5 V was applied (the watchdog runs on it).
