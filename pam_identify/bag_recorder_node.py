@@ -38,9 +38,10 @@ DEFAULT_TOPICS = (Topics.JOINT_STATES, Topics.VALVE_COMMAND, Topics.VALVE_APPLIE
 OPTIONAL_TOPICS = (Topics.PRESSURE_AGONIST, Topics.PRESSURE_ANTAGONIST, Topics.LOAD_TORQUE,
                    Topics.ESTIMATOR_DIAGNOSTICS, Topics.CONTROLLER_DIAGNOSTICS)
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
-# Reliable and deep: the recorder must not drop what a reliable publisher offers in a burst.
-RECORDER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+# Reliable, keep all: what arrives while the recorder is held up (a slow flush, a long callback)
+# waits in its readers until taken; keep last 1000 dropped all but the last 1000 of a burst.
+RECORDER_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 # Range of flush_period [s]: what a SIGKILL or a power loss may cost at most, in wall time.
 FLUSH_PERIOD_RANGE = (0.01, 60.0)
 # Range of discovery_period [s]: 0 would search the graph in a busy loop.

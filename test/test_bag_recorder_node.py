@@ -18,6 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from conftest import Spinner
+from pam_sim.ros_common import RELIABLE_QOS
 from pam_identify.bag_recorder_node import BagRecorderNode, PublishTimeline
 
 pytestmark = pytest.mark.ros
@@ -594,3 +595,40 @@ def test_log_times_are_publish_times_when_the_recorder_falls_behind(tmp_path, ro
     assert [t for t, _ in bag['/valve_command']] == stamps
     assert [m.data for _, m in bag['/valve_command']] == pytest.approx(
         [5.0 + 0.01 * k for k in range(count)])
+
+
+def test_a_recorder_held_up_loses_nothing_of_a_burst(tmp_path, ros_context, wait_until):
+    """
+    A recorder whose executor is held up (a slow disk, a long callback) loses nothing.
+
+    The publishers have the loop's own QoS (reliable, depth 10): what they send while the
+    recorder takes nothing waits in the recorder's reader, however many; a KEEP_LAST reader
+    of 1000 kept only the last 1000 of the 3000 sent here.
+    """
+    import rclpy
+
+    recorder = BagRecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')),
+        Parameter('topics', value=['joint_states', 'valve_command']),
+        Parameter('types', value=['sensor_msgs/msg/JointState', 'std_msgs/msg/Float64'])])
+    source = rclpy.create_node('burst_source', context=ros_context)
+    states = source.create_publisher(JointState, 'joint_states', RELIABLE_QOS)
+    commands = source.create_publisher(Float64, 'valve_command', RELIABLE_QOS)
+    assert wait_until(lambda: states.get_subscription_count() == 1
+                      and commands.get_subscription_count() == 1), 'recorder not matched'
+    count = 3000
+    for k in range(count):
+        states.publish(joint_state(k))
+        commands.publish(Float64(data=float(k)))
+        if k % 100 == 99:
+            time.sleep(0.005)        # the loop's pace, about 20x real time at 100 Hz
+    time.sleep(0.5)
+    with Spinner(ros_context, [recorder, source]):
+        assert wait_until(lambda: recorder.message_count.get('/valve_command') == count
+                          and recorder.message_count.get('/joint_states') == count), \
+            f'recorded {recorder.message_count} of {count} each'
+        recorder.close()
+    bag = read_bag(tmp_path / 'bag')
+    assert [m.data for _, m in bag['/valve_command']] == [float(k) for k in range(count)]
+    assert [m.position[0] for _, m in bag['/joint_states']] == \
+        [joint_state(k).position[0] for k in range(count)]

@@ -307,7 +307,7 @@ def schedule_steps(loop: Loop, client: ParameterClient, steps: list[float],
 
 
 def _after_kill(observer: Observer, killed_at: float) -> str:
-    """What the observer received since the kill (for the failure message)."""
+    """Say what the observer received since the kill (for the failure message)."""
     lines = [f'since the kill: {observer.count(topic, killed_at)} {topic}'
              for topic in ('joint_states', 'valve_applied', 'valve_command')]
     applied = [r.message.data for r in observer.received('valve_applied', since=killed_at)]
