@@ -125,6 +125,12 @@ SETTLED_BOUND = math.radians(1.0)  # rad: |y - r| this long after a step (one pr
 SETTLE_TIME = 1.0  # s after each step before the bound applies (one process: 2 % in 0.56 s)
 COMMAND_TIMEOUT = 0.2  # s, joint_sim's watchdog
 DELIVERY_MARGIN = 0.05  # s: the last command's period, the watchdog's tick and one state
+# s of wall time for the 5 V to show after a SIGKILL: a process killed while it held the lock
+# of one of its Fast DDS shared-memory ports stalls every publish to that port for Fast DDS's
+# lock timeout (1 s each; joint_sim silent 1.0-2.2+ s, 1 kill in 30 measured, its stack in
+# boost::interprocess_mutex::lock under SharedMemManager::Port::try_push). Simulated time
+# stalls with it, so the watchdog still trips 0.2 s of simulated time after the last command.
+KILL_STALL_TIMEOUT = 15.0
 # Tracking is judged only when the simulator held its rate: a machine that misses periods adds
 # dead time to the loop (a measured 5-11 % at load 7-8 on 2 cores made the adaptive loop lose
 # the track); the safety checks hold either way.
@@ -319,7 +325,8 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
     A killed controller over four processes.
 
     Ladder over four processes (realtime, 100 Hz): settled error bounded after every step.
-    The controller is SIGKILLed: joint_sim applies 5 V within command_timeout; the controller is
+    The controller is SIGKILLed: joint_sim applies 5 V within command_timeout of simulated time
+    (the wall time may be seconds more, see KILL_STALL_TIMEOUT); the controller is
     started again and controls from the model file until the estimator's current parameters
     reach it (discovery of its peers took up to seconds: holding 5 V meanwhile let the joint
     drift off, once 32 deg), and the loop tracks the next step.
@@ -335,10 +342,11 @@ def test_four_processes_track_and_survive_controller_kill(tmp_path: Path) -> Non
 
         killed_sim, killed_at = loop.sim_time(), time.monotonic()
         loop.processes['mvc_controller'].stop(signal.SIGKILL)
-        assert observer.wait_for(
+        centring = observer.wait_for(
             lambda: any(r.message.data == 5.0
                         for r in observer.received('valve_applied', since=killed_at)),
-            COMMAND_TIMEOUT + 2.0), _after_kill(observer, killed_at) + harness.outputs()
+            COMMAND_TIMEOUT + KILL_STALL_TIMEOUT)
+        assert centring, _after_kill(observer, killed_at) + harness.outputs()
         centred = next(r.time for r in observer.received('valve_applied', since=killed_at)
                        if r.message.data == 5.0)
         # Simulated time of the first state after 5 V was applied (the watchdog runs on it).
@@ -395,7 +403,8 @@ def test_estimator_kill_keeps_last_model_and_reconverges(tmp_path: Path) -> None
         before = arx_vector(observer.received('arx_params'))
         controller = loop.processes['mvc_controller']
         loop.processes['mrls_estimator'].stop(signal.SIGKILL)
-        assert controller.wait_for_output(r'keeping the last model', 5.0), harness.outputs()
+        assert controller.wait_for_output(r'keeping the last model', KILL_STALL_TIMEOUT), \
+            harness.outputs()
         steps = schedule_steps(loop, generator, steps, 0.0)           # 20 -> 30 deg, no estimator
         loop.wait_sim_time(steps[2] + 2.0)
         without_estimator = settled_error(loop, steps, 2, steps[2] + 2.0)
