@@ -3,9 +3,9 @@ How long a SIGKILLed subscriber stalls joint_sim (Fast DDS shared-memory port lo
 
     python bench/bench_kill_stall.py [--kills 30]
 
-joint_sim runs in realtime at 100 Hz; a ``trajectory_generator`` in mode ``prbs`` (a
-``joint_states`` subscriber) is started, left running 1.5-2.4 s and SIGKILLed, ``--kills``
-times. An observer in this process takes every ``joint_states`` and measures the longest gap
+joint_sim runs in realtime at 100 Hz and publishes ``/clock``, as in the fault tests; a
+``trajectory_generator`` in mode ``prbs`` on simulated time (a ``joint_states`` and ``/clock``
+subscriber) is started, left running 2.0-2.4 s and SIGKILLed, ``--kills`` times. An observer in this process takes every ``joint_states`` and measures the longest gap
 between two of them in the 2 s after each kill, beside the same figure over the 2 s before it
 (the baseline, measured in the same run). A subscriber killed while it holds the lock of one
 of its shared-memory ports makes every publish to that port wait for Fast DDS's lock timeout
@@ -54,15 +54,16 @@ def main() -> None:
             ProcessHarness(Path(folder)) as harness, \
             Observer(harness.domain_id, name='kill_stall_observer') as observer:
         observer.subscribe('joint_states', JointState)
-        harness.start('joint_sim', params={'mode': 'realtime'})
+        harness.start('joint_sim', params={'mode': 'realtime', 'use_sim_time': True})
         if not observer.wait_for_messages('joint_states', timeout=START_TIMEOUT):
             sys.exit('joint_sim published no joint_states:\n' + harness.outputs())
         print(f'domain {harness.domain_id}: joint_sim realtime 100 Hz, {args.kills} kills',
               flush=True)
         before, after = [], []
         for kill in range(args.kills):
-            victim = harness.start('trajectory_generator', params={'mode': 'prbs'})
-            time.sleep(max(WINDOW, 1.5 + (kill % 7) * 0.15))
+            victim = harness.start('trajectory_generator',
+                                   params={'mode': 'prbs', 'use_sim_time': True})
+            time.sleep(WINDOW + (kill % 5) * 0.1)
             killed_at = time.monotonic()
             victim.stop(signal.SIGKILL)
             time.sleep(WINDOW)

@@ -127,9 +127,10 @@ COMMAND_TIMEOUT = 0.2  # s, joint_sim's watchdog
 DELIVERY_MARGIN = 0.05  # s: the last command's period, the watchdog's tick and one state
 # s of wall time for the 5 V to show after a SIGKILL: a process killed while it held the lock
 # of one of its Fast DDS shared-memory ports stalls every publish to that port for Fast DDS's
-# lock timeout (1 s each; joint_sim silent 1.0-2.2+ s, 1 kill in 30 measured, its stack in
-# boost::interprocess_mutex::lock under SharedMemManager::Port::try_push). Simulated time
-# stalls with it, so the watchdog still trips 0.2 s of simulated time after the last command.
+# lock timeout (about 1 s each; joint_sim silent 1.0-3.2 s, in 4 of 20 kills of this test under
+# load; its stack in boost::interprocess_mutex::lock under SharedMemManager::Port::try_push,
+# bench/bench_kill_stall.py). Simulated time stalls with it, so the watchdog still trips 0.2 s
+# of simulated time after the last command.
 KILL_STALL_TIMEOUT = 15.0
 # Tracking is judged only when the simulator held its rate: a machine that misses periods adds
 # dead time to the loop (a measured 5-11 % at load 7-8 on 2 cores made the adaptive loop lose
