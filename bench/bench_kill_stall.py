@@ -5,9 +5,10 @@ How long a SIGKILLed subscriber stalls joint_sim (Fast DDS shared-memory port lo
 
 joint_sim runs in realtime at 100 Hz and publishes ``/clock``, as in the fault tests; a
 ``trajectory_generator`` in mode ``prbs`` on simulated time (a ``joint_states`` and ``/clock``
-subscriber) is started, left running 2.0-2.4 s and SIGKILLed, ``--kills`` times. An observer in this process takes every ``joint_states`` and measures the longest gap
-between two of them in the 2 s after each kill, beside the same figure over the 2 s before it
-(the baseline, measured in the same run). A subscriber killed while it holds the lock of one
+subscriber) is started, left running 2.0-2.4 s and SIGKILLed, ``--kills`` times. An observer
+in this process takes every ``joint_states`` and measures the longest gap between two of them
+in the 2 s after each kill, beside the same figure over the 2 s before it (the baseline,
+measured in the same run). A subscriber killed while it holds the lock of one
 of its shared-memory ports makes every publish to that port wait for Fast DDS's lock timeout
 (about 1 s): joint_sim's publish, its timer and its simulated time stand still meanwhile.
 ``py-spy dump --native --pid PID`` on joint_sim during a stall shows it in
