@@ -14,8 +14,9 @@ of its shared-memory ports makes every publish to that port wait for Fast DDS's 
 ``py-spy dump --native --pid PID`` on joint_sim during a stall shows it in
 ``boost::interprocess::interprocess_mutex::lock`` under ``SharedMemManager::Port::try_push``.
 
-All processes run on loopback in a domain of their own (test/process_harness.py); the Fast DDS
-shared-memory segments the killed processes leave are removed at the end.
+All processes, this one too, run on loopback in a domain of their own
+(test/process_harness.py); the Fast DDS shared-memory segments the killed processes leave are
+removed at the end.
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ def main() -> None:
         parser.error('--kills must be at least 1')
     from sensor_msgs.msg import JointState
 
+    from pam_sim.ros_common import prepare_ros_environment
+
+    prepare_ros_environment()       # this process's observer on loopback too
     with tempfile.TemporaryDirectory(prefix='pam_bench_kill_') as folder, \
             ProcessHarness(Path(folder)) as harness, \
             Observer(harness.domain_id, name='kill_stall_observer') as observer:
