@@ -7,6 +7,7 @@ import re
 import sqlite3
 import struct
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -27,6 +28,8 @@ __all__ = ['flush_writer', 'reindex_bag', 'ReindexResult', 'writers_of']
 
 _MCAP_DATA_END = struct.pack('<BQI', 0x0F, 4, 0)                        # data section CRC unset
 _MCAP_CHUNK, _MCAP_DATA_END_OP, _MCAP_HEADER = 0x06, 0x0F, 0x01
+_MCAP_SCHEMA, _MCAP_CHANNEL, _MCAP_MESSAGE, _MCAP_MESSAGE_INDEX = 0x03, 0x04, 0x05, 0x07
+_MCAP_CHUNK_INDEX, _MCAP_FOOTER_OP = 0x08, 0x02
 _WRITE_ACCESS = (os.O_WRONLY, os.O_RDWR)
 
 
@@ -161,36 +164,121 @@ def _mcap_data_end(stream: BinaryIO, size: int) -> int:
     return whole if whole > len(MCAP_MAGIC) else 0
 
 
+def _record(op: int, body: bytes) -> bytes:
+    return struct.pack('<BQ', op, len(body)) + body
+
+
+def _records(data: bytes, start: int, end: int) -> Iterator[tuple[int, int, bytes]]:
+    """Yield (op, offset, body) of the whole records in ``data[start:end]``."""
+    pos = start
+    while pos < end:
+        op, length = struct.unpack_from('<BQ', data, pos)
+        yield op, pos, data[pos + 9:pos + 9 + length]
+        pos += 9 + length
+
+
+def _indexed_mcap(data: bytes, header_end: int) -> bytes | None:
+    """
+    Rebuild an mcap file from its whole records with a summary that indexes every chunk.
+
+    ``data`` is the file up to its last whole record. Each chunk is kept as it is and followed
+    by a message index written afresh from its messages (the writer's may be torn or missing);
+    the summary holds every schema and channel and a chunk index per chunk, so a reader takes
+    the messages in log-time order through the index however the recorder wrote them (a
+    recorder takes its topics' queues in turn: a scan of the file finds log times going back,
+    which rosbags refuses without an index). None when the file holds what this cannot index
+    (a compressed chunk, a message outside any chunk): it is then left to a scan.
+    """
+    out = bytearray(data[:header_end])
+    definitions: dict[tuple[int, int], bytes] = {}      # (op, id) -> schema or channel record
+    chunk_indexes = []
+    for op, _, body in _records(data, header_end, len(data)):
+        if op == _MCAP_MESSAGE_INDEX:
+            continue
+        if op in (_MCAP_SCHEMA, _MCAP_CHANNEL):
+            definitions.setdefault((op, struct.unpack_from('<H', body)[0]), _record(op, body))
+        elif op == _MCAP_MESSAGE:
+            return None
+        if op != _MCAP_CHUNK:
+            out += _record(op, body)
+            continue
+        start_time, end_time, uncompressed_size, _, name_length = struct.unpack_from(
+            '<QQQII', body)
+        if name_length:
+            return None
+        (compressed_size,) = struct.unpack_from('<Q', body, 32)
+        inner = body[40:40 + compressed_size]
+        entries: dict[int, list[tuple[int, int]]] = {}
+        for inner_op, offset, inner_body in _records(inner, 0, len(inner)):
+            if inner_op == _MCAP_MESSAGE:
+                channel, _, log_time = struct.unpack_from('<HIQ', inner_body)
+                entries.setdefault(channel, []).append((log_time, offset))
+            elif inner_op in (_MCAP_SCHEMA, _MCAP_CHANNEL):
+                definitions.setdefault((inner_op, struct.unpack_from('<H', inner_body)[0]),
+                                       _record(inner_op, inner_body))
+        chunk_start = len(out)
+        out += _record(op, body)
+        index_offsets = {}
+        index_start = len(out)
+        for channel, pairs in sorted(entries.items()):
+            index_offsets[channel] = len(out)
+            packed = b''.join(struct.pack('<QQ', *pair) for pair in sorted(pairs))
+            out += _record(_MCAP_MESSAGE_INDEX,
+                           struct.pack('<HI', channel, len(packed)) + packed)
+        offsets = b''.join(struct.pack('<HQ', c, o) for c, o in index_offsets.items())
+        chunk_indexes.append(_record(_MCAP_CHUNK_INDEX, struct.pack(
+            '<QQQQI', start_time, end_time, chunk_start, 9 + len(body), len(offsets)) + offsets
+            + struct.pack('<QIQQ', len(out) - index_start, 0, compressed_size,
+                          uncompressed_size)))
+    out += _MCAP_DATA_END
+    summary_start = len(out)
+    for key in sorted(definitions):
+        out += definitions[key]
+    out += b''.join(chunk_indexes)
+    out += struct.pack('<BQQQI', _MCAP_FOOTER_OP, 20, summary_start, 0, 0) + MCAP_MAGIC
+    return bytes(out)
+
+
 def _repair_mcap(path: Path) -> str | None:
     """
-    Make an mcap file whose writer died readable: cut its torn tail, write the footer.
+    Make an mcap file whose writer died readable: cut its torn tail, index it, end it.
 
-    The data section is kept up to its last whole record; a DataEnd record and a footer
-    without summary follow (the summary is optional in mcap: readers then scan the file, as
-    rosbags does). Nothing is done to a file that has its footer. Returns what was done.
+    The data section is kept up to its last whole record; each chunk gets a fresh message
+    index and the summary a chunk index (:func:`_indexed_mcap`), then the footer. A file
+    this cannot index (compressed chunks) gets a DataEnd record and a footer without summary
+    (readers then scan it, as rosbags does, which needs its log times in order). Nothing is
+    done to a file that has its footer. Returns what was done.
     """
     if mcap_has_footer(path):
         return None
-    with path.open('r+b') as stream:
+    with path.open('rb') as stream:
         size = stream.seek(0, os.SEEK_END)
         stream.seek(0)
         if not MCAP_MAGIC.startswith(stream.read(len(MCAP_MAGIC))):
             raise BagError(path, 'not an mcap file (no mcap magic at its start)')
         end = _mcap_data_end(stream, size)
-        stream.truncate(end)
-        stream.seek(end)
-        if end == 0:   # not even the header reached the disk: an empty bag
-            profile, library = b'ros2', b'pam_identify reindex'
-            stream.write(MCAP_MAGIC + struct.pack('<BQI', _MCAP_HEADER, 8 + len(profile)
-                                                  + len(library), len(profile)) + profile
-                         + struct.pack('<I', len(library)) + library)
-        stream.write(_MCAP_DATA_END + MCAP_FOOTER)
+        stream.seek(0)
+        data = stream.read(end)
+    indexed = None
+    if end == 0:   # not even the header reached the disk: an empty bag
+        profile, library = b'ros2', b'pam_identify reindex'
+        rebuilt = (MCAP_MAGIC + _record(_MCAP_HEADER, struct.pack('<I', len(profile)) + profile
+                                        + struct.pack('<I', len(library)) + library)
+                   + _MCAP_DATA_END + MCAP_FOOTER)
+    else:
+        header_end = len(MCAP_MAGIC) + 9 + struct.unpack_from('<Q', data, len(MCAP_MAGIC) + 1)[0]
+        indexed = _indexed_mcap(data, header_end)
+        rebuilt = indexed if indexed is not None else data + _MCAP_DATA_END + MCAP_FOOTER
+    temporary = path.with_name(f'.{path.name}.reindex')
+    with temporary.open('wb') as stream:
+        stream.write(rebuilt)
         stream.flush()
         os.fsync(stream.fileno())
+    os.replace(temporary, path)
     if end == 0:
         return f'no whole record in its {size} bytes: written as an empty mcap file'
     torn = f'{size - end} torn byte(s) cut at the end' if size > end else 'no torn record'
-    return f'footer written ({torn})'
+    return f'{"indexed, " if indexed is not None else ""}footer written ({torn})'
 
 
 def _recover_sqlite(path: Path) -> str | None:
@@ -260,12 +348,12 @@ def reindex_bag(path: Path | str) -> ReindexResult:
 
     For a bag whose recorder has exited (killed before closing it): a storage file some
     process still holds open for writing is refused (:func:`writers_of`), since the repair
-    changes the file in place. An mcap file without its footer has
-    its torn tail (an incomplete last record) cut and a footer written, so every whole
-    record it holds can be read; a sqlite3 database has the transaction the writer left
-    open rolled back (what was committed stays). Topics, types, message counts, start and
-    duration come from the storage files; an existing ``metadata.yaml`` is replaced. The
-    result is checked by reading every message back with rosbags' ``Reader``.
+    changes the file in place. An mcap file without its footer has its torn tail (an
+    incomplete last record) cut, its chunks indexed and a footer written, so every whole
+    record it holds can be read, in log-time order; a sqlite3 database has the transaction
+    the writer left open rolled back (what was committed stays). Topics, types, message
+    counts, start and duration come from the storage files; an existing ``metadata.yaml`` is
+    replaced. The result is checked by reading every message back with rosbags' ``Reader``.
 
     Raises
     ------

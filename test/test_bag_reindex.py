@@ -135,6 +135,32 @@ def test_truncated_mcap_keeps_every_whole_chunk(tmp_path: Path) -> None:
         assert reindex_bag(bag).repaired == {}      # a second reindex finds it whole
 
 
+def test_killed_mcap_with_log_times_going_back_reads_back_in_time_order(tmp_path: Path) -> None:
+    """
+    A recorder takes its topics' queues in turn, so log times go back now and then in the file.
+
+    rosbags reads an mcap file without a summary only when its log times never go back
+    ("Unindexed MCAP messages are not in timestamp order"): reindex indexes the chunks, and
+    every message reads back, in log-time order.
+    """
+    writer, connections = open_writer(tmp_path / 'bag', 'mcap')
+    for first in range(0, 300, 100):
+        for k in range(first, first + 100):         # /b's message published 0.5 ms before /a's
+            writer.write(connections[0], 1_000_000 * (k + 1), float64_cdr(float(k)))
+            writer.write(connections[1], 1_000_000 * (k + 1) - 500_000, float64_cdr(float(k)))
+        flush_writer(writer)
+    bag = crashed_copy(tmp_path / 'bag', tmp_path / 'killed')
+    writer.close()
+    result = reindex_bag(bag)
+    assert result.repaired['bag.mcap'].startswith('indexed, footer written'), result.repaired
+    expected = list(map(float, range(300)))
+    assert bag_values(bag) == {'/a': expected, '/b': expected}
+    with Reader(bag) as reader:
+        times = [t for _, t, _ in reader.messages()]
+    assert len(times) == 600 and times == sorted(times)
+    assert reindex_bag(bag).repaired == {}          # a second reindex finds it whole
+
+
 def test_reindex_refuses_what_is_not_a_bag(tmp_path: Path, capsys) -> None:
     (tmp_path / 'empty').mkdir()
     mixed = tmp_path / 'mixed'
