@@ -621,7 +621,7 @@ def test_a_recorder_held_up_loses_nothing_of_a_burst(tmp_path, ros_context, wait
         states.publish(joint_state(k))
         commands.publish(Float64(data=float(k)))
         if k % 100 == 99:
-            time.sleep(0.005)        # the loop's pace, about 20x real time at 100 Hz
+            time.sleep(0.005)        # bursts of 100 with a short pause between them
     time.sleep(0.5)
     with Spinner(ros_context, [recorder, source]):
         assert wait_until(lambda: recorder.message_count.get('/valve_command') == count
