@@ -175,10 +175,15 @@ def test_zero_regressor_skips_covariance_update() -> None:
     assert math.isfinite(estimator.diagnostics.forgetting)
 
 
-def test_nonfinite_samples_are_skipped_and_counted() -> None:
-    rng = np.random.default_rng(4)
+def constant_plant_data(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return 600 samples of PRBS input and the constant plant's output (noise 0.01)."""
+    rng = np.random.default_rng(seed)
     u = prbs(600, rng)
-    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    return u, simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+
+
+def test_nonfinite_samples_are_skipped_and_counted() -> None:
+    u, y = constant_plant_data(4)
     y[100] = np.nan
     y[200] = np.inf
     u[300] = -np.inf
@@ -191,9 +196,7 @@ def test_nonfinite_samples_are_skipped_and_counted() -> None:
 
 
 def test_outliers_are_skipped_and_the_estimate_kept() -> None:
-    rng = np.random.default_rng(5)
-    u = prbs(600, rng)
-    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    u, y = constant_plant_data(5)
     estimator = MrlsEstimator(start_model(), MrlsConfig(dead_zone=0.0))
     feed(estimator, u[:300], y[:300])
     good, outliers = estimator.theta, estimator.diagnostics.outlier_skips
@@ -360,9 +363,7 @@ def test_model_carries_sigma2_c_so_a_new_estimator_continues_from_c(noise_varian
 
 def test_reconfigured_goes_on_where_the_estimator_was() -> None:
     """A settings change that does not touch the recursion leaves the run exactly as it was."""
-    rng = np.random.default_rng(5)
-    u = prbs(600, rng)
-    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    u, y = constant_plant_data(5)
     original = MrlsEstimator(start_model(), MrlsConfig(dead_zone=0.0))
     feed(original, u[:300], y[:300])
     copy = original.reconfigured(replace(original.config, max_abs_parameter=1e7))
