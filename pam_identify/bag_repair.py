@@ -121,23 +121,42 @@ def _records_tile(data: bytes) -> bool:
     return True
 
 
+@dataclass(frozen=True)
+class _ChunkHeader:
+    """The fields of an mcap chunk record before its records."""
+
+    start_time: int             # ns, log time of its first message
+    end_time: int               # ns, log time of its last message
+    uncompressed_size: int
+    crc: int                    # of the uncompressed records (0: not set)
+    compression: bytes          # b'': none
+    compressed_size: int        # bytes of records that follow
+    records_start: int          # offset of the records in the chunk's body
+
+
+def _chunk_header(body: bytes) -> _ChunkHeader | None:
+    """Read a chunk record body's header; None when the body is too short to hold it."""
+    if len(body) < 40:
+        return None
+    start_time, end_time, uncompressed_size, crc, name_length = struct.unpack_from(
+        '<QQQII', body)
+    if 32 + name_length + 8 > len(body):
+        return None
+    (compressed_size,) = struct.unpack_from('<Q', body, 32 + name_length)
+    return _ChunkHeader(start_time, end_time, uncompressed_size, crc,
+                        body[32:32 + name_length], compressed_size, 40 + name_length)
+
+
 def _chunk_whole(body: bytes) -> bool:
     """Tell whether a chunk record's body is complete (uncompressed ones checked inside too)."""
-    if len(body) < 40:
+    header = _chunk_header(body)
+    if header is None or header.records_start + header.compressed_size > len(body):
         return False
-    _, _, uncompressed_size, crc, name_length = struct.unpack_from('<QQQII', body)
-    if 32 + name_length + 8 > len(body):
-        return False
-    compression = body[32:32 + name_length]
-    (compressed_size,) = struct.unpack_from('<Q', body, 32 + name_length)
-    start = 40 + name_length
-    if start + compressed_size > len(body):
-        return False
-    if compression:
+    if header.compression:
         return True    # compressed: rosbags checks it (size, CRC) when it reads the file
-    data = body[start:start + compressed_size]
-    return (len(data) == uncompressed_size and (not crc or zlib.crc32(data) == crc)
-            and _records_tile(data))
+    data = body[header.records_start:header.records_start + header.compressed_size]
+    return (len(data) == header.uncompressed_size
+            and (not header.crc or zlib.crc32(data) == header.crc) and _records_tile(data))
 
 
 def _mcap_data_end(stream: BinaryIO, size: int) -> int:
@@ -202,12 +221,10 @@ def _indexed_mcap(data: bytes, header_end: int) -> bytes | None:
         if op != _MCAP_CHUNK:
             out += _record(op, body)
             continue
-        start_time, end_time, uncompressed_size, _, name_length = struct.unpack_from(
-            '<QQQII', body)
-        if name_length:
+        header = _chunk_header(body)
+        if header is None or header.compression:
             return None
-        (compressed_size,) = struct.unpack_from('<Q', body, 32)
-        inner = body[40:40 + compressed_size]
+        inner = body[header.records_start:header.records_start + header.compressed_size]
         entries: dict[int, list[tuple[int, int]]] = {}
         for inner_op, offset, inner_body in _records(inner, 0, len(inner)):
             if inner_op == _MCAP_MESSAGE:
@@ -227,9 +244,10 @@ def _indexed_mcap(data: bytes, header_end: int) -> bytes | None:
                            struct.pack('<HI', channel, len(packed)) + packed)
         offsets = b''.join(struct.pack('<HQ', c, o) for c, o in index_offsets.items())
         chunk_indexes.append(_record(_MCAP_CHUNK_INDEX, struct.pack(
-            '<QQQQI', start_time, end_time, chunk_start, 9 + len(body), len(offsets)) + offsets
-            + struct.pack('<QIQQ', len(out) - index_start, 0, compressed_size,
-                          uncompressed_size)))
+            '<QQQQI', header.start_time, header.end_time, chunk_start, 9 + len(body),
+            len(offsets)) + offsets + struct.pack('<QIQQ', len(out) - index_start, 0,
+                                                  header.compressed_size,
+                                                  header.uncompressed_size)))
     out += _MCAP_DATA_END
     summary_start = len(out)
     for key in sorted(definitions):
