@@ -14,9 +14,10 @@ plant (5 ± 0.2 V, 60 ms bits) and least squares of the integrator-constrained 3
 same GPC on the fixed identified model, with metrics.py's sustained-oscillation figure (the RMS
 error over the last 2 s above 3 recovery bands, not decaying, not an offset: the loop has lost
 its stability and limit-cycles, bounded) and the frequency of that oscillation.
-``--nominal-model`` seeds every varied plant with the model identified on the nominal plant
-instead (model mismatch). The paper's MVC (with its
-refusal to cancel a bad zero, and taken literally) runs on seed 0 of the nominal plant.
+Every figure is computed on the encoder's reading (what the controller sees) and on the
+simulated joint's true angle. ``--nominal-model`` seeds every varied plant with the model
+identified on the nominal plant instead (model mismatch). The paper's MVC (with its refusal to
+cancel a bad zero, and taken literally) runs on seed 0 of the nominal plant.
 
 Targets (issue 4): ladder overshoot ≤ 2 %, 2 % settling ≤ 0.8 s, steady-state error ≤ 0.05°;
 sine RMS ≤ 1°; load step back within 0.5° in ≤ 0.6 s; × 1.5 on the varied plants.
@@ -41,6 +42,7 @@ import numpy as np
 from pam_control.core_loop import (CoreRun, hold, identify_integrator_model, ladder,
                                    run_core_loop, sine, worst_step)
 from pam_control.gpc import GpcConfig
+from pam_control.metrics import TrackingMetrics
 from pam_control.mvc import MvcConfig, cancellation_problem
 from pam_control.pid import PidConfig
 from pam_identify.arx import ArxModel
@@ -98,15 +100,20 @@ PLANTS = (
 class Figures:
     """The five target figures of one law on one plant and seed (inf: never settled)."""
 
-    values: tuple[float, float, float, float, float]
+    values: tuple[float, float, float, float, float]        # on the encoder's reading
+    true_values: tuple[float, float, float, float, float]   # on the joint's true angle
     diverged: int           # runs of the three that diverged (metrics.py's criterion)
     nonfinite: int          # non-finite samples over the three runs
     resets: int             # estimator resets (adaptive runs)
 
 
-def _recovery(run: CoreRun) -> float:
-    event = run.metrics.disturbances[0]
-    return event.recovery_time if event.recovery_time is not None else math.inf
+def _five(ladder_metrics: TrackingMetrics, sine_metrics: TrackingMetrics,
+          load_metrics: TrackingMetrics) -> tuple[float, float, float, float, float]:
+    """Worst step's overshoot, settling, s.s. error; sine RMS [°]; load recovery (inf: never)."""
+    overshoot, settling, steady = worst_step(ladder_metrics)
+    event = load_metrics.disturbances[0]
+    recovery = event.recovery_time if event.recovery_time is not None else math.inf
+    return overshoot, settling, steady, math.degrees(sine_metrics.rms_error), recovery
 
 
 def _resets(*runs: CoreRun) -> int:
@@ -119,10 +126,8 @@ def measure(law: str, model: ArxModel | None, params: PamJointParams, seed: int)
     runs = [run_core_loop(law, model, ladder, 20.0, adaptive, params=params, seed=seed),
             run_core_loop(law, model, sine, 20.0, adaptive, params=params, seed=seed),
             run_core_loop(law, model, hold, 10.0, adaptive, LOAD, params=params, seed=seed)]
-    overshoot, settling, steady = worst_step(runs[0].metrics)
-    values = (overshoot, settling, steady, math.degrees(runs[1].metrics.rms_error),
-              _recovery(runs[2]))
-    return Figures(values, sum(r.metrics.diverged for r in runs),
+    return Figures(_five(*(r.metrics for r in runs)), _five(*(r.true_metrics for r in runs)),
+                   sum(r.metrics.diverged for r in runs),
                    sum(r.metrics.nonfinite_samples for r in runs), _resets(*runs))
 
 
@@ -176,14 +181,16 @@ def meets(value: float, limit: float) -> bool:
     return value <= limit + TOLERANCE
 
 
-def seed_table(gpc: Sequence[Figures], pid: Sequence[Figures]) -> list[str]:
+def seed_table(gpc: Sequence[Figures], pid: Sequence[Figures], true_angle: bool = False
+               ) -> list[str]:
+    """One row per figure over the seeds: on the reading, or with ``true_angle`` on the truth."""
     n = len(gpc)
     lines = ['| figure | target | GPC median | GPC worst | PID median | PID worst | '
              'GPC meets target (seeds) | GPC better than PID (seeds) |',
              '|---|---|---|---|---|---|---|---|']
     for i, (name, unit, digits, limit) in enumerate(FIGURES):
-        g = [f.values[i] for f in gpc]
-        p = [f.values[i] for f in pid]
+        g = [(f.true_values if true_angle else f.values)[i] for f in gpc]
+        p = [(f.true_values if true_angle else f.values)[i] for f in pid]
         met = sum(meets(v, limit) for v in g)
         better = sum(a < b for a, b in zip(g, p))
         lines.append(
@@ -291,8 +298,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         progress(f'{label}: gpc {plant_rows[-1][1].values}, pid {plant_rows[-1][2].values}')
 
     n = len(gpc)
-    out = [f'## Nominal plant, {n} seeds (plant noise and PRBS)', '']
+    out = [f'## Nominal plant, {n} seeds (plant noise and PRBS)', '',
+           'Figures on the encoder\'s reading (0.1° counts with 0.02° noise: what the '
+           'controller and a real joint\'s logs see):', '']
     out += seed_table(gpc, pid)
+    out += ['', 'The same runs, figures on the simulated joint\'s true angle (its state, '
+            'without the encoder):', '']
+    out += seed_table(gpc, pid, true_angle=True)
     out += ['', f'Divergence (|error| > 0.5 rad or a non-finite sample, metrics.py) over the '
             f'{3 * n} runs of each law: GPC {sum(f.diverged for f in gpc)}, PID '
             f'{sum(f.diverged for f in pid)}; non-finite samples: GPC '
@@ -319,6 +331,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     out += ['', f'Fixed / adaptive RMS after the change: {min(ratios):.1f}× … {max(ratios):.1f}×.',
             '', f'## Varied plants ({len(plants)} combinations, seed 0)', '']
     out += plant_table(plant_rows)
+    true_met = sum(meets(g.true_values[i], limit * VARIED_FACTOR) for _, g, _ in plant_rows
+                   for i, (_, _, _, limit) in enumerate(FIGURES))
+    true_better = sum(g.true_values[i] < q.true_values[i] for _, g, q in plant_rows
+                      for i in range(len(FIGURES)))
+    cells = len(plant_rows) * len(FIGURES)
+    out += ['', f'On the true angle: GPC within {VARIED_FACTOR:g}× of the targets on {true_met} '
+            f'of {cells} figures, better than the PID on {true_better} of {cells}.']
     if not args.quick:
         out += ['', '## The paper\'s MVC on the nominal plant, seed 0', '',
                 'Seeded with the model named (estimator adaptive; the zero check is repeated on '

@@ -43,13 +43,22 @@ def hold(t: np.ndarray) -> np.ndarray:
 
 @dataclass
 class CoreRun:
-    """One run: its figures, the estimator it ended with (None: fixed model) and signals."""
+    """
+    One run: its figures, the estimator it ended with (None: fixed model) and signals.
+
+    ``metrics`` are on the measured angle (the encoder's reading, what a real joint gives),
+    ``true_metrics`` on the simulated joint's true angle: the 0.1° encoder count and its noise
+    are in the first, not in the second (a law holding the joint still 0.04° off the set-point
+    inside the set-point's count reads as no error at all).
+    """
 
     metrics: TrackingMetrics
     estimator: MrlsEstimator | None
     voltage: np.ndarray          # V applied over [t_k, t_k+1)
     angle: np.ndarray            # rad, measured
     fallback_fraction: float     # share of samples on which the law reported its fallback
+    true_angle: np.ndarray       # rad, the plant's state (ground truth)
+    true_metrics: TrackingMetrics
 
 
 def identify_integrator_model(params: PamJointParams | None = None, *, seed: int = 0,
@@ -121,7 +130,7 @@ def run_core_loop(law_name: str, model: ArxModel | None, reference: Reference,
     ts = params.sample_time
     n = int(round(duration / ts))
     t = np.arange(n) * ts
-    y, r, u = np.zeros(n), reference(t), np.zeros(n)
+    y, y_true, r, u = np.zeros(n), np.zeros(n), reference(t), np.zeros(n)
     fallback = 0
     measurement = plant.reset()
     applied = 5.0
@@ -130,6 +139,7 @@ def run_core_loop(law_name: str, model: ArxModel | None, reference: Reference,
             estimator.update(measurement.position, applied)
         current = estimator.model if estimator is not None else model
         y[k] = measurement.position
+        y_true[k] = measurement.true_position
         u[k] = law.compute(y[k], reference(t[k] + ts * np.arange(PREVIEW + 1)), current)
         fallback += bool(law.diagnostics.fallback)
         measurement = plant.step(u[k])
@@ -138,8 +148,9 @@ def run_core_loop(law_name: str, model: ArxModel | None, reference: Reference,
         (c.time, f'{c.name} -> {c.value:g}') for c in changes]
     if step_times is None:
         step_times = LADDER_STEPS if reference is ladder else ()
-    metrics = evaluate(t, r, y, u, step_times=step_times, disturbances=disturbances)
-    return CoreRun(metrics, estimator, u, y, fallback / n)
+    metrics, true_metrics = (evaluate(t, r, angle, u, step_times=step_times,
+                                      disturbances=disturbances) for angle in (y, y_true))
+    return CoreRun(metrics, estimator, u, y, fallback / n, y_true, true_metrics)
 
 
 def worst_step(metrics: TrackingMetrics) -> tuple[float, float, float]:

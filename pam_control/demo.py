@@ -38,6 +38,7 @@ import numpy as np
 
 from pam_control.experiment import (EXPERIMENT_LAWS, ExperimentError, RunResult,
                                     comparison_table, run_scenario, write_results)
+from pam_control.metrics import TrackingMetrics
 from pam_control.mvc import MvcConfig, cancellation_problem
 from pam_control.scenario import ScenarioError, find_scenario
 from pam_identify.arx import ArxModel, ModelError
@@ -278,9 +279,9 @@ def _figures(root: Path, folder: Path) -> list[str]:
     return [f'![{p.stem}]({_relative(p, root)})' for p in sorted(folder.glob('*.png'))]
 
 
-def _ladder_figures(result: RunResult) -> tuple[float, float | None, float]:
+def _ladder_figures(metrics: TrackingMetrics) -> tuple[float, float | None, float]:
     """Worst overshoot [%], worst 2 % settling [s] (None: a step never settled), worst s.s. [°]."""
-    steps = result.metrics.steps
+    steps = metrics.steps
     settling = [s.settling_time for s in steps]
     return (max(s.overshoot_percent for s in steps),
             None if None in settling else max(settling),
@@ -314,11 +315,17 @@ def _targets(results: Sequence[RunResult]) -> list[str]:
 
     ladder, ladder_pid = by.get(('ladder', 'gpc')), by.get(('ladder', 'pid'))
     if ladder is not None and ladder.metrics.steps:
-        gpc = _ladder_figures(ladder)
-        pid = _ladder_figures(ladder_pid) if ladder_pid is not None else (None,) * 3
+        gpc = _ladder_figures(ladder.metrics)
+        pid = _ladder_figures(ladder_pid.metrics) if ladder_pid is not None else (None,) * 3
         row('ladder: overshoot ≤ 2 %', 2.0, gpc[0], pid[0], ' %', 1)
         row('ladder: 2 % settling ≤ 0.8 s after each step', 0.8, gpc[1], pid[1], ' s')
         row('ladder: steady-state error ≤ 0.05°', 0.05, gpc[2], pid[2], '°', 3)
+        # the encoder's 0.1° count is 1 % of a 10° step: the same two figures without it
+        if ladder.true_metrics is not None and ladder_pid is not None \
+                and ladder_pid.true_metrics is not None:
+            gpc, pid = (_ladder_figures(r.true_metrics) for r in (ladder, ladder_pid))
+            row('ladder, true angle: overshoot ≤ 2 %', 2.0, gpc[0], pid[0], ' %', 1)
+            row('ladder, true angle: steady-state error ≤ 0.05°', 0.05, gpc[2], pid[2], '°', 3)
     sine, sine_pid = by.get(('sine', 'gpc')), by.get(('sine', 'pid'))
     if sine is not None:
         row('sine 20° at 0.5 Hz: RMS error ≤ 1°', 1.0, math.degrees(sine.metrics.rms_error),

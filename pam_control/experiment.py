@@ -73,6 +73,7 @@ RECORDED_TOPICS = {
     'joint_states': 'sensor_msgs/msg/JointState', 'valve_command': 'std_msgs/msg/Float64',
     'valve_applied': 'std_msgs/msg/Float64', 'reference': 'sensor_msgs/msg/JointState',
     'arx_params': 'std_msgs/msg/Float64MultiArray', 'load_torque': 'std_msgs/msg/Float64',
+    'ground_truth/joint_states': 'sensor_msgs/msg/JointState',
     'muscle_pressure/agonist': 'sensor_msgs/msg/FluidPressure',
     'muscle_pressure/antagonist': 'sensor_msgs/msg/FluidPressure',
     'mrls_diagnostics': 'std_msgs/msg/Float64MultiArray',
@@ -100,7 +101,8 @@ class RunResult:
     scenario: Scenario
     law: str
     series: RunSeries
-    metrics: TrackingMetrics
+    metrics: TrackingMetrics         # on the measured angle (joint_states)
+    true_metrics: TrackingMetrics | None = None    # on ground_truth/joint_states (simulation)
     fallback_used: bool = False
     fallback_fraction: float = 0.0
     bag: Path | None = None
@@ -119,6 +121,8 @@ class RunResult:
         """JSON-ready summary for ``metrics.json``."""
         summary = self.metrics.to_dict()
         summary.update({
+            # the same figures on the simulated joint's true angle (no encoder count or noise)
+            'true_angle': None if self.true_metrics is None else self.true_metrics.to_dict(),
             'law': self.law, 'seed': self.scenario.seed,
             'fallback_used': self.fallback_used, 'fallback_fraction': self.fallback_fraction,
             'bag': str(self.bag) if self.bag else None,
@@ -199,7 +203,9 @@ class _Logger:
         self.progress = progress
         self.progress_every = progress_every
         self.times: list[float] = []
+        self.stamps: list[int] = []      # ns, of the same samples
         self.angles: list[float] = []
+        self.true_angles: dict[int, float] = {}   # stamp [ns] → true angle [rad]
         self.voltages: list[float] = []
         self.loads: list[float] = []
         self.parameters: list[list[float]] = []
@@ -218,6 +224,10 @@ class _Logger:
         self._read_state = JointStateReader()
         self._state_topic = Topics.JOINT_STATES
         node.create_subscription(JointState, Topics.JOINT_STATES, self._on_state, RELIABLE_QOS,
+                                 raw=True)
+        self._read_truth = JointStateReader()
+        self._truth_topic = Topics.GROUND_TRUTH
+        node.create_subscription(JointState, Topics.GROUND_TRUTH, self._on_truth, RELIABLE_QOS,
                                  raw=True)
         for topic, series in ((Topics.VALVE_APPLIED, self.voltages),
                               (Topics.LOAD_TORQUE, self.loads)):
@@ -268,13 +278,21 @@ class _Logger:
         message = self._read(self._state_topic, self._read_state, data, None)
         if message is None:
             return
-        self.times.append((message.sec * 1_000_000_000 + message.nanosec) / 1e9)
+        stamp = message.sec * 1_000_000_000 + message.nanosec
+        self.stamps.append(stamp)
+        self.times.append(stamp / 1e9)
         self.angles.append(message.position[0] if message.position else math.nan)
         if self.progress is not None and len(self.times) % self.progress_every == 1 and \
                 len(self.times) > 1:
             self.progress(self.times[-1])
         if len(self.times) >= self.samples and not self.done.done():
             self.done.set_result(True)
+
+    def _on_truth(self, data: bytes) -> None:
+        message = self._read(self._truth_topic, self._read_truth, data, None)
+        if message is not None and message.position:
+            stamp = message.sec * 1_000_000_000 + message.nanosec
+            self.true_angles[stamp] = message.position[0]
 
     def _on_params(self, names: list[str], values: list[float]) -> None:
         if not self.parameter_names:
@@ -522,10 +540,17 @@ def _result(scenario: Scenario, law: str, logger: _Logger, bag: Path | None,
         config = replace(config, divergence_threshold=10.0)
     metrics = evaluate(t, reference, angle, voltage, step_times=trajectory.step_times(),
                        disturbances=scenario.disturbance_events(), config=config)
+    true_angle = np.array([logger.true_angles.get(stamp, math.nan)
+                           for stamp in logger.stamps[:n]])
+    true_metrics = None
+    if n and np.all(np.isfinite(true_angle)):     # ground truth for every sample
+        true_metrics = evaluate(t, reference, true_angle, voltage,
+                                step_times=trajectory.step_times(),
+                                disturbances=scenario.disturbance_events(), config=config)
     fallbacks = np.array(logger.fallbacks)
     keep = ('updates', 'dead_zone_skips', 'projections', 'resets', 'skipped_nonfinite')
     return RunResult(
-        scenario=scenario, law=law, series=series, metrics=metrics,
+        scenario=scenario, law=law, series=series, metrics=metrics, true_metrics=true_metrics,
         fallback_used=bool(np.any(fallbacks > 0.5)),
         fallback_fraction=float(np.mean(fallbacks > 0.5)) if fallbacks.size else 0.0,
         bag=bag, wall_seconds=wall,
@@ -571,19 +596,30 @@ def _fmt(value: float | None, digits: int = 2) -> str:
     return '—' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
 
 
+def _steady_state_error(metrics: TrackingMetrics) -> float:
+    """Worst step's steady-state error [rad]; the final error of a run without steps."""
+    return max((s.steady_state_error for s in metrics.steps), default=metrics.final_error)
+
+
 def comparison_table(results: Sequence[RunResult]) -> str:
-    """Format a Markdown table of the headline figures, one row per scenario and law."""
+    """
+    Format a Markdown table of the headline figures, one row per scenario and law.
+
+    "s.s. true" is the steady-state error on the simulated joint's true angle (— without it).
+    """
     lines = ['| scenario | law | RMS [deg] | max [deg] | overshoot [%] | settling [s] | '
-             's.s. error [deg] | recovery [s] | effort [V rms] | saturated | fallback | '
-             'diverged |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+             's.s. error [deg] | s.s. true [deg] | recovery [s] | effort [V rms] | saturated | '
+             'fallback | diverged |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for r in results:
         m = r.metrics
         steps = m.steps
         overshoot = max((s.overshoot_percent for s in steps), default=None)
         settling = (None if any(s.settling_time is None for s in steps)
                     else max((s.settling_time for s in steps), default=None))
-        sse = max((s.steady_state_error for s in steps), default=m.final_error)
+        sse = _steady_state_error(m)
+        sse_true = (math.nan if r.true_metrics is None
+                    else math.degrees(_steady_state_error(r.true_metrics)))
         onsets = [d for d in m.disturbances if d.label.endswith(' on') or '->' in d.label]
         recovery = (None if any(d.recovery_time is None for d in onsets)
                     else max((d.recovery_time for d in onsets), default=None))
@@ -592,6 +628,7 @@ def comparison_table(results: Sequence[RunResult]) -> str:
             f'| {r.scenario.name} | {r.law} | {_fmt(math.degrees(m.rms_error))} | '
             f'{_fmt(math.degrees(m.max_error))} | {_fmt(overshoot, 1) if steps else ""} | '
             f'{_fmt(settling) if steps else ""} | {_fmt(math.degrees(sse), 3)} | '
+            f'{_fmt(sse_true, 3)} | '
             f'{recovery_text} | {_fmt(m.effort_rms)} | {m.saturation_fraction:.0%} | '
             f'{f"{r.fallback_fraction:.0%}" if r.fallback_used else "no"} | '
             f'{"YES" if m.diverged else "no"} |')

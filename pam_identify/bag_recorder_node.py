@@ -36,7 +36,8 @@ DEFAULT_TOPICS = (Topics.JOINT_STATES, Topics.VALVE_COMMAND, Topics.VALVE_APPLIE
                   Topics.REFERENCE, Topics.ARX_PARAMS)
 # Recorded too when some node publishes them (ground truth and diagnostics for reports).
 OPTIONAL_TOPICS = (Topics.PRESSURE_AGONIST, Topics.PRESSURE_ANTAGONIST, Topics.LOAD_TORQUE,
-                   Topics.ESTIMATOR_DIAGNOSTICS, Topics.CONTROLLER_DIAGNOSTICS)
+                   Topics.GROUND_TRUTH, Topics.ESTIMATOR_DIAGNOSTICS,
+                   Topics.CONTROLLER_DIAGNOSTICS)
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 # Reliable, keep all: what arrives while the recorder is held up (a slow flush, a long callback)
 # waits in its readers until taken; keep last 1000 dropped all but the last 1000 of a burst.

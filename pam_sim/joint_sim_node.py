@@ -75,9 +75,9 @@ class JointSimSettings:
         '', 'lockstep: valve_command publishers to wait for before the first state', 0, 1000))
     start_recorders: int = field(default=0, metadata=spec(
         '', 'lockstep: bag recorders to wait for before the first state: every topic joint_sim '
-        'publishes (valve_applied, muscle_pressure/*, load_torque, /clock) has this many '
-        'subscribers matched, and valve_command this many besides joint_sim, so a recording '
-        'has every message from t = 0', 0, 1000))
+        'publishes (valve_applied, muscle_pressure/*, load_torque, ground_truth/joint_states, '
+        '/clock) has this many subscribers matched, and valve_command this many besides '
+        'joint_sim, so a recording has every message from t = 0', 0, 1000))
     start_settle: float = field(default=0.2, metadata=spec(
         's', 'lockstep: wall-clock time the start condition must hold before the first state '
         '(a peer in another process may see the match a little after joint_sim does, and miss '
@@ -90,9 +90,9 @@ class JointSimSettings:
     frame_id: str = field(default='pam_joint_link', metadata=spec(
         '', 'header.frame_id of every stamped message'))
     auxiliary_decimation: int = field(default=1, metadata=spec(
-        'samples', 'publish muscle_pressure/* and load_torque on every n-th sample only (1: '
-        'every Ts; they are ground truth for reports, no node of the loop reads them)', 1,
-        1000))
+        'samples', 'publish muscle_pressure/*, load_torque and ground_truth/joint_states on '
+        'every n-th sample only (1: every Ts; they are ground truth for reports, no node of the '
+        'loop reads them)', 1, 1000))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -205,10 +205,12 @@ class JointSimNode(Node):
         self._antagonist_pub = self.create_publisher(
             FluidPressure, Topics.PRESSURE_ANTAGONIST, RELIABLE_QOS)
         self._load_pub = self.create_publisher(Float64, Topics.LOAD_TORQUE, RELIABLE_QOS)
+        self._truth_pub = self.create_publisher(JointState, Topics.GROUND_TRUTH, RELIABLE_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, RELIABLE_QOS) \
             if self._publish_clock else None
         self._recorded_publishers = [self._applied_pub, self._agonist_pub,
-                                     self._antagonist_pub, self._load_pub] + (
+                                     self._antagonist_pub, self._load_pub,
+                                     self._truth_pub] + (
             [self._clock_pub] if self._clock_pub is not None else [])
         # valve_command as CDR bytes, read by pam_sim.cdr's reader (cheaper than a message)
         self._command_sub = self.create_subscription(
@@ -519,6 +521,10 @@ class JointSimNode(Node):
                 publisher.publish(self._pressure_template.fill(nanoseconds, pressure=value))
         if self._load_pub.get_subscription_count():
             self._load_pub.publish(self._float64_template.fill(data=m.load_torque))
+        if self._truth_pub.get_subscription_count():    # the plant's state, no encoder
+            self._truth_pub.publish(self._state_template.fill(
+                nanoseconds, position=m.true_position, velocity=m.true_velocity,
+                effort=m.effort))
 
     def destroy_node(self) -> None:
         """Log the counters, then destroy the node."""

@@ -47,6 +47,7 @@ class Topics:
     PRESSURE_AGONIST = 'muscle_pressure/agonist'
     PRESSURE_ANTAGONIST = 'muscle_pressure/antagonist'
     LOAD_TORQUE = 'load_torque'
+    GROUND_TRUTH = 'ground_truth/joint_states'
     REFERENCE = 'reference'
     REFERENCE_PREVIEW = 'reference_preview'
     ARX_PARAMS = 'arx_params'

@@ -11,7 +11,7 @@
     #         sensor_msgs/msg/JointState, std_msgs/msg/Float64MultiArray]
     # Recorded too when some node publishes them (types always discovered).
     optional_topics: [muscle_pressure/agonist, muscle_pressure/antagonist, load_torque,
-                      mrls_diagnostics, controller_diagnostics]
+                      ground_truth/joint_states, mrls_diagnostics, controller_diagnostics]
     # Bag directory to create; it must not exist. Empty: bag_<unix time> in the working dir.
     output: ''
     # Storage plugin: mcap (the Jazzy default of `ros2 bag`) or sqlite3.

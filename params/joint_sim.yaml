@@ -28,9 +28,9 @@
     # lockstep: valve_command publishers to wait for before the first state; >= 0, <= 1000
     start_publishers: 1
     # lockstep: bag recorders to wait for before the first state: every topic joint_sim
-    #   publishes (valve_applied, muscle_pressure/*, load_torque, /clock) has this many
-    #   subscribers matched, and valve_command this many besides joint_sim, so a recording has
-    #   every message from t = 0; >= 0, <= 1000
+    #   publishes (valve_applied, muscle_pressure/*, load_torque, ground_truth/joint_states,
+    #   /clock) has this many subscribers matched, and valve_command this many besides
+    #   joint_sim, so a recording has every message from t = 0; >= 0, <= 1000
     start_recorders: 0
     # lockstep: wall-clock time the start condition must hold before the first state (a peer
     #   in another process may see the match a little after joint_sim does, and miss sample 0;
@@ -43,8 +43,9 @@
     joint_name: pam_joint
     # header.frame_id of every stamped message
     frame_id: pam_joint_link
-    # publish muscle_pressure/* and load_torque on every n-th sample only (1: every Ts; they are
-    #   ground truth for reports, no node of the loop reads them) [samples]; >= 1, <= 1000
+    # publish muscle_pressure/*, load_torque and ground_truth/joint_states on every n-th sample
+    #   only (1: every Ts; they are ground truth for reports, no node of the loop reads them)
+    #   [samples]; >= 1, <= 1000
     auxiliary_decimation: 1
     # -- plant: pam (PamJointPlant, pam_sim/plant.py) -----------------------------------------
     # sample period Ts; the valve voltage is held over it (DESIGN: 10 ms puts a least-squares

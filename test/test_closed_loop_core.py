@@ -59,7 +59,7 @@ PID_HOLDS_BETTER = ('the PID tuned by bench/tune_pid.py sits still in one encode
                     'hold (its valve moves 0.002 V rms); GPC, whose answer to one 0.1 deg count '
                     'is 14x the PID\'s, dithers across the quantum: seed 0 gave a steady-state '
                     'error of 0.035 deg (gpc) vs 0.020 deg (pid), both within the 0.05 deg '
-                    'target')
+                    'target; on the true angle GPC holds the closer (next test)')
 
 
 @pytest.mark.parametrize('figure', [
@@ -72,6 +72,27 @@ def test_ladder_better_than_pid(ladder_runs: tuple[CoreRun, CoreRun], figure: in
     gpc, pid = ladder_runs
     assert worst_step(gpc.metrics)[figure] < worst_step(pid.metrics)[figure], (
         worst_step(gpc.metrics), worst_step(pid.metrics))
+
+
+def test_on_the_true_angle_gpc_holds_closer_than_pid(ladder_runs: tuple[CoreRun, CoreRun]
+                                                     ) -> None:
+    """
+    Without the encoder, GPC beats the PID on overshoot and steady-state error too.
+
+    The PID stops where the reading first shows the set-point's count, near the edge of that
+    0.1° cell: its reading is right while the joint is ~0.04° off. GPC's dither keeps the
+    joint nearer the centre of the cell.
+    """
+    _, pid = ladder_runs
+    (gpc_overshoot, _, gpc_steady), (pid_overshoot, _, pid_steady) = (
+        worst_step(r.true_metrics) for r in ladder_runs)
+    assert gpc_steady <= 0.05 and gpc_overshoot <= 2.0
+    assert gpc_steady < pid_steady and gpc_overshoot < pid_overshoot
+    assert pid_steady > worst_step(pid.metrics)[2] + 0.01     # its reading flatters it
+    quantum = math.degrees(PamJointParams().encoder_resolution)
+    for r in ladder_runs:      # the reading is the true angle within half a count and noise
+        assert np.abs(np.degrees(r.angle - r.true_angle)).max() < quantum / 2 + 0.15
+        assert not np.array_equal(r.angle, r.true_angle)
 
 
 def test_sine_target_and_better_than_pid(identified: ArxModel) -> None:

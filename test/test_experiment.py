@@ -65,6 +65,13 @@ def test_full_loop_tracks_and_same_seed_same_trajectory(tmp_path):
                              for m in (reader.deserialize(raw, c.msgtype)
                                        for c, _, raw in reader.messages(connections))]
     assert counts['/valve_applied'] == 300 and counts['/arx_params'] == 301
+    assert counts['/ground_truth/joint_states'] == 301
+    # the figures again on the simulated joint's true angle: within a count of the reading's
+    truth = first.true_metrics
+    assert truth is not None and truth.samples == 300 and not truth.diverged
+    assert abs(math.degrees(truth.rms_error - metrics.rms_error)) < 0.1
+    assert truth.rms_error != metrics.rms_error
+    assert first.summary()['true_angle']['steps'][0]['time_s'] == 0.5
     assert stamps['/joint_states'] == list(range(301))
     # one reference per sample, in order, stamped on the sample grid
     references = stamps['/reference']
@@ -157,9 +164,12 @@ def test_cli_compare_writes_metrics_and_plots(tmp_path):
         assert {'rms_error_deg', 'max_error_deg', 'steps', 'disturbances', 'fallback_used',
                 'diverged', 'effort_rms_v'} <= set(summary)
         assert summary['steps'][0]['to_deg'] == pytest.approx(10.0)
+        truth = summary['true_angle']       # the same figures on ground_truth/joint_states
+        assert truth['steps'][0]['to_deg'] == pytest.approx(10.0)
+        assert truth['rms_error_deg'] == pytest.approx(summary['rms_error_deg'], abs=0.1)
     for name in ('pid/run.png', 'gpc/run.png', 'compare.png'):
         assert (tmp_path / 'out' / 'short_step' / name).stat().st_size > 10_000
-    assert '| short_step | gpc |' in out.getvalue()
+    assert '| short_step | gpc |' in out.getvalue() and '| s.s. true [deg] |' in out.getvalue()
     # no --model: the simulated joint's shipped model, named, and recorded with the figures
     shipped = load_model(shipped_model_file())
     assert shipped.integrator and shipped.na == 3

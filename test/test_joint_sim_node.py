@@ -148,6 +148,32 @@ def test_lockstep_matches_the_core_plant(ros_context, spin_nodes, wait_until):
     assert probe.applied == pytest.approx(voltages)
 
 
+def test_ground_truth_is_the_state_behind_each_reading(ros_context, spin_nodes, wait_until):
+    """ground_truth/joint_states: the model's angle, not quantised, the reading's stamp."""
+    import rclpy
+
+    truth: list[JointState] = []
+    observer = rclpy.create_node('truth_observer', context=ros_context)
+    observer.create_subscription(JointState, 'ground_truth/joint_states', truth.append, QOS)
+    spin_nodes(observer)
+    probe, sim = run_lockstep(ros_context, spin_nodes, wait_until, seed=5)
+    readings = {stamp_ns(m): m for _, m in probe.states}
+    # published while the observer is matched: from its match on, every sample
+    assert wait_until(lambda: len(truth) >= 90), len(truth)
+    assert all(stamp_ns(m) in readings for m in truth)
+    quantum = sim.plant.params.encoder_resolution
+    noise = sim.plant.params.noise_std
+    true_angles = np.array([m.position[0] for m in truth])
+    measured = np.array([readings[stamp_ns(m)].position[0] for m in truth])
+    # the reading is the true angle rounded to a count, plus the noise
+    assert np.all(np.abs(measured - true_angles) <= quantum / 2 + 6 * noise)
+    assert np.abs(measured - true_angles).max() > quantum / 4       # it is not the reading
+    off_grid = np.abs(true_angles / quantum - np.round(true_angles / quantum))
+    assert np.median(off_grid) > 0.1                                 # not on the encoder grid
+    assert list(truth[-1].name) == ['pam_joint'] and len(truth[-1].velocity) == 1
+    assert abs(truth[-1].position[0] - sim.measurement.true_position) < 1e-12
+
+
 def test_watchdog_in_realtime_returns_the_valve_to_centre(ros_context, spin_nodes, wait_until):
     sim = make_sim(ros_context, command_timeout=0.1)
     probe = Probe(ros_context)
@@ -290,8 +316,8 @@ def test_namespace_moves_every_topic_but_clock(ros_context, spin_nodes, wait_unt
     assert wait_until(lambda: sim.finished, timeout=10.0)
     topics = dict(sim.get_topic_names_and_types())
     assert {'/pam/joint_states', '/pam/valve_applied', '/pam/muscle_pressure/agonist',
-            '/pam/muscle_pressure/antagonist', '/pam/load_torque', '/pam/valve_command',
-            '/clock'} <= set(topics)
+            '/pam/muscle_pressure/antagonist', '/pam/load_torque',
+            '/pam/ground_truth/joint_states', '/pam/valve_command', '/clock'} <= set(topics)
     assert '/joint_states' not in topics
     assert sim.counters['lockstep_timeouts'] == 5 and sim.counters['steps'] == 5
 
@@ -309,7 +335,8 @@ def test_lockstep_waits_for_the_recorder_of_every_topic(ros_context, spin_nodes,
     recorder = rclpy.create_node('late_recorder', context=ros_context)
     seen: dict[str, list] = {}
     for kind, topic in ((FluidPressure, 'muscle_pressure/antagonist'),
-                        (Float64, 'load_torque'), (Float64, 'valve_command')):
+                        (Float64, 'load_torque'), (JointState, 'ground_truth/joint_states'),
+                        (Float64, 'valve_command')):
         recorder.create_subscription(kind, topic, seen.setdefault(topic, []).append, QOS)
     spin_nodes(recorder)
     assert wait_until(lambda: sim.finished, timeout=20.0), sim.counters_line()
