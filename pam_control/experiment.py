@@ -23,7 +23,9 @@ It writes, under ``DIR`` (default ``experiment_output``):
   time (the paper's Figures 10–15), ``<scenario>/compare.png`` with ``--compare``,
 * ``metrics.json`` — per scenario and law: RMS and max error, overshoot, 2 % settling and
   steady-state error per step, control effort, recovery per disturbance, whether the MVC
-  fallback was used, divergence (angles in degrees, the paper's unit; key names carry units).
+  fallback was used, divergence (angles in degrees, the paper's unit; key names carry units);
+  under ``true_angle`` the same figures on ``ground_truth/joint_states``, the simulated joint's
+  state without the encoder's quantisation and noise.
 
 Errors (unknown scenario, bad file, a node refusing a parameter, a stalled loop) print one line
 ``pam_experiment: error: ...`` and exit with code 2.
