@@ -204,8 +204,7 @@ class _Logger:
         self.done = done
         self.progress = progress
         self.progress_every = progress_every
-        self.times: list[float] = []
-        self.stamps: list[int] = []      # ns, of the same samples
+        self.stamps: list[int] = []      # ns, joint_states header stamps
         self.angles: list[float] = []
         self.true_angles: dict[int, float] = {}   # stamp [ns] → true angle [rad]
         self.voltages: list[float] = []
@@ -275,19 +274,17 @@ class _Logger:
         return (label.split(',') if label is not None else []), list(values)
 
     def _on_state(self, data: bytes) -> None:
-        if len(self.times) >= self.samples:
+        if len(self.stamps) >= self.samples:
             return
         message = self._read(self._state_topic, self._read_state, data, None)
         if message is None:
             return
-        stamp = message.sec * 1_000_000_000 + message.nanosec
-        self.stamps.append(stamp)
-        self.times.append(stamp / 1e9)
+        self.stamps.append(message.sec * 1_000_000_000 + message.nanosec)
         self.angles.append(message.position[0] if message.position else math.nan)
-        if self.progress is not None and len(self.times) % self.progress_every == 1 and \
-                len(self.times) > 1:
-            self.progress(self.times[-1])
-        if len(self.times) >= self.samples and not self.done.done():
+        if self.progress is not None and len(self.stamps) % self.progress_every == 1 and \
+                len(self.stamps) > 1:
+            self.progress(self.stamps[-1] / 1e9)
+        if len(self.stamps) >= self.samples and not self.done.done():
             self.done.set_result(True)
 
     def _on_truth(self, data: bytes) -> None:
@@ -527,8 +524,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
 
 def _result(scenario: Scenario, law: str, logger: _Logger, bag: Path | None,
             wall: float) -> RunResult:
-    n = min(len(logger.times), len(logger.voltages))
-    t = np.array(logger.times[:n])
+    n = min(len(logger.stamps), len(logger.voltages))
+    t = np.array(logger.stamps[:n]) / 1e9
     angle = np.array(logger.angles[:n])
     voltage = np.array(logger.voltages[:n])
     trajectory = make_trajectory(scenario.trajectory)

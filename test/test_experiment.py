@@ -277,7 +277,7 @@ def test_logger_skips_and_counts_unreadable_messages(ros_context, spin_nodes, wa
     logger = _Logger(listener, samples=2, done=Future())
     publishers = {topic: talker.create_publisher(kind, topic, RELIABLE_QOS) for topic, kind in (
         (Topics.JOINT_STATES, JointState), (Topics.VALVE_APPLIED, Float64),
-        (Topics.ARX_PARAMS, Float64MultiArray))}
+        (Topics.ARX_PARAMS, Float64MultiArray), (Topics.GROUND_TRUTH, JointState))}
     spin_nodes(listener, talker)
     assert wait_until(lambda: all(p.get_subscription_count() for p in publishers.values()))
     garbage = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # little-endian CDR, a count far too large
@@ -288,12 +288,18 @@ def test_logger_skips_and_counts_unreadable_messages(ros_context, spin_nodes, wa
     for message in (Float64(data=5.5), garbage, Float64(data=4.5)):
         publishers[Topics.VALVE_APPLIED].publish(message)
     publishers[Topics.ARX_PARAMS].publish(garbage)
-    assert wait_until(lambda: len(logger.voltages) == 3 and len(logger._raw[Topics.ARX_PARAMS]))
+    truth = JointState(name=['pam_joint'], position=[0.2504])
+    truth.header.stamp.sec = 7
+    for message in (garbage, truth):
+        publishers[Topics.GROUND_TRUTH].publish(message)
+    assert wait_until(lambda: len(logger.voltages) == 3 and len(logger._raw[Topics.ARX_PARAMS])
+                      and logger.true_angles)
     assert wait_until(logger.done.done)
     logger.decode()
-    assert logger.times == [7.0, 7.0] and logger.angles == [0.25, 0.25]
+    assert logger.stamps == [7_000_000_000] * 2 and logger.angles == [0.25, 0.25]
+    assert logger.true_angles == {7_000_000_000: 0.2504}     # by stamp, the garbage skipped
     assert logger.voltages[0] == 5.5 and math.isnan(logger.voltages[1])
     assert logger.voltages[2] == 4.5
     assert logger.parameters == []
     assert logger.unreadable == {Topics.JOINT_STATES: 1, Topics.VALVE_APPLIED: 1,
-                                 Topics.ARX_PARAMS: 1}
+                                 Topics.ARX_PARAMS: 1, Topics.GROUND_TRUTH: 1}
