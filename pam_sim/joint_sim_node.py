@@ -30,6 +30,8 @@ __all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
 
 Plant = Union[PamJointPlant, ArxPlant]
 PAM_PREFIX = 'pam.'
+#: s of wall time after which a lockstep run not yet started says, every as long, what it lacks.
+START_WAIT_REPORT = 5.0
 ARX_PREFIX = 'arx.'
 DISTURBANCE_PREFIX = 'disturbance.'
 #: Disturbance schedule parameters given as arrays (DisturbanceSchedule.from_arrays), with types.
@@ -193,6 +195,7 @@ class JointSimNode(Node):
         self._commands_in_period = 0
         self._started = False
         self._ready_since: float | None = None   # monotonic [s] the start condition holds from
+        self._created = time.monotonic()
         self._awaiting = False
         self._awaiting_since = 0.0
         self._timer = None
@@ -366,20 +369,32 @@ class JointSimNode(Node):
             self._timer = self.create_timer(self._config.sample_time, self._on_tick,
                                             clock=self._wall)
 
-    def _ready(self) -> bool:
+    def _missing_peers(self) -> list[str]:
+        """What the lockstep start condition still lacks, e.g. ``load_torque 0/1 recorder``."""
         settings = self._config.settings
-        if self._state_pub.get_subscription_count() < settings.start_subscribers \
-                or self._command_sub.get_publisher_count() < settings.start_publishers:
-            return False
+        missing = []
+        subscribers = self._state_pub.get_subscription_count()
+        if subscribers < settings.start_subscribers:
+            missing.append(f'{self._state_pub.topic_name} {subscribers}/'
+                           f'{settings.start_subscribers} subscriber(s)')
+        publishers = self._command_sub.get_publisher_count()
+        if publishers < settings.start_publishers:
+            missing.append(f'{self._command_sub.topic_name} {publishers}/'
+                           f'{settings.start_publishers} publisher(s)')
         recorders = settings.start_recorders
         if not recorders:
-            return True
+            return missing
         # A recorder subscribes each topic once it discovers its publisher: each must be
         # matched, or the first messages of the later ones are lost (their publisher drops
         # what no reader is matched to; pressures and load_torque are not even published).
-        return (all(publisher.get_subscription_count() >= recorders
-                    for publisher in self._recorded_publishers)
-                and self.count_subscribers(self._command_sub.topic_name) >= recorders + 1)
+        for publisher in self._recorded_publishers:
+            matched = publisher.get_subscription_count()
+            if matched < recorders:
+                missing.append(f'{publisher.topic_name} {matched}/{recorders} recorder(s)')
+        others = self.count_subscribers(self._command_sub.topic_name) - 1
+        if others < recorders:
+            missing.append(f'{self._command_sub.topic_name} {others}/{recorders} recorder(s)')
+        return missing
 
     def _await_command(self) -> None:
         self._awaiting = True
@@ -390,8 +405,12 @@ class JointSimNode(Node):
         if self.finished:
             return
         if not self._started:
-            if not self._ready():
+            missing = self._missing_peers()
+            if missing:
                 self._ready_since = None
+                if time.monotonic() - self._created >= START_WAIT_REPORT:
+                    self.get_logger().info('still waiting to start: ' + ', '.join(missing),
+                                           throttle_duration_sec=START_WAIT_REPORT)
             elif self._ready_since is None:
                 self._ready_since = time.monotonic()
             if self._ready_since is not None and \

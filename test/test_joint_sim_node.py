@@ -332,6 +332,12 @@ def test_lockstep_waits_for_the_recorder_of_every_topic(ros_context, spin_nodes,
     spin_nodes(sim, probe.node)
     time.sleep(1.5)
     assert not probe.states and sim.counters['steps'] == 0, 'started without its recorder'
+    # what it says it waits for (logged every 5 s): each topic the probe does not read
+    missing = sim._missing_peers()
+    for topic in ('/muscle_pressure/antagonist', '/load_torque', '/ground_truth/joint_states'):
+        assert f'{topic} 0/1 recorder(s)' in missing, missing
+    assert '/valve_command 0/1 recorder(s)' in missing
+    assert not any(topic in m for m in missing for topic in ('/valve_applied', '/clock')), missing
     recorder = rclpy.create_node('late_recorder', context=ros_context)
     seen: dict[str, list] = {}
     for kind, topic in ((FluidPressure, 'muscle_pressure/antagonist'),
