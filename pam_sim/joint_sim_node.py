@@ -370,7 +370,7 @@ class JointSimNode(Node):
                                             clock=self._wall)
 
     def _missing_peers(self) -> list[str]:
-        """Return what the lockstep start condition lacks, e.g. ``/load_torque 0/1 recorder(s)``."""
+        """Return what the lockstep start condition lacks (``/load_torque 0/1 recorder(s)``)."""
         settings = self._config.settings
         missing = []
         subscribers = self._state_pub.get_subscription_count()
