@@ -387,7 +387,9 @@ def _report(root: Path, runs: dict[str, RunResult], model: ArxModel, paper_model
               comparison_table(results), '',
               'Overshoot and settling: the worst step; s.s. error: the worst step (or the last '
               '0.5 s); recovery: the worst disturbance onset, back within 0.5° (or the error '
-              'level before it). `mvc` is the paper\'s law: where B has a zero on or outside '
+              'level before it); s.s. true: the same on `ground_truth/joint_states`, the '
+              'simulated joint\'s angle without the encoder\'s 0.1° count and 0.02° noise. '
+              '`mvc` is the paper\'s law: where B has a zero on or outside '
               'the unit circle it refuses to cancel it and falls back to GPC ("fallback": the '
               'share of samples on it).', '']
     lines += _literal_mvc(results, model, paper_model)
