@@ -395,7 +395,8 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
     from rclpy.task import Future
 
     from pam_control.trajectory_node import TrajectoryGeneratorNode
-    from pam_sim.ros_common import freeze_startup_objects, prepare_ros_environment
+    from pam_sim.ros_common import (freeze_startup_objects, prepare_ros_environment,
+                                    undeclared_overrides)
 
     if executor not in EXECUTORS:
         raise ExperimentError(f'executor must be one of {", ".join(EXECUTORS)}, got {executor!r}')
@@ -443,6 +444,9 @@ def run_scenario(scenario: Scenario, law: str | None = None, *, model: ArxModel 
                 raise ExperimentError(f'{scenario.name}: {name} could not start: '
                                       f'{type(err).__name__}: {err}') from None
             nodes.append(node)
+            ignored = undeclared_overrides(node)
+            if ignored:            # a scenario's misspelt key would silently do nothing
+                raise ExperimentError(f'{scenario.name}: {"; ".join(ignored)}')
             return node
 
         done = Future()

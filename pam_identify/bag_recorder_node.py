@@ -18,7 +18,6 @@ import rclpy
 import rclpy.executors
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -330,9 +329,12 @@ class BagRecorderNode(Node):
         optional = self.declare_parameter('optional_topics', list(OPTIONAL_TOPICS), text(
             description='topics recorded too when a publisher of them appears',
             read_only=True)).value
-        types = self.declare_parameter('types', Parameter.Type.STRING_ARRAY, text(
-            description='message types parallel to topics (pkg/msg/Name); an empty entry or '
-                        'no list at all: discovered from the graph', read_only=True)).value
+        # [''] rather than unset: a get_parameters request naming an unset parameter gets no
+        # value at all (ros2 param dump shows nothing), and rclpy cannot type a [] default.
+        types = self.declare_parameter('types', [''], text(
+            description="message types parallel to topics (pkg/msg/Name); an empty entry: "
+                        "discovered from the graph; all empty (the default ['']): every type "
+                        'discovered', read_only=True)).value
         output = self.declare_parameter('output', '', text(
             description='bag directory to create (must not exist); empty: '
                         'bag_<unix time> in the working directory', read_only=True)).value
@@ -348,7 +350,7 @@ class BagRecorderNode(Node):
         self._time_lock = threading.Lock()
         if storage not in STORAGES:
             raise RecorderError(f'storage must be one of mcap, sqlite3, got {storage!r}')
-        types = list(types or [])
+        types = list(types) if any(types) else []
         if types and len(types) != len(topics):
             raise RecorderError(f'types has {len(types)} entries but topics has {len(topics)}')
         if not output:

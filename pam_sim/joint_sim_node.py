@@ -23,8 +23,8 @@ from pam_sim.cdr import SerializedTemplate, read_float64
 from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, spec, validate
 from pam_sim.plant import Measurement, PamJointParams, PamJointPlant
-from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_config, refuse_invalid, run_node,
-                                spin_events)
+from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_array, declare_config,
+                                refuse_invalid, run_node, spin_events)
 
 __all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
 
@@ -260,7 +260,7 @@ class JointSimNode(Node):
             descriptor = ParameterDescriptor(
                 name=full, description=text + (f' [{unit}]' if unit else '')
                 + ' (leave out for none)')
-            values[full] = self.declare_parameter(full, kind, descriptor).value
+            values[full] = declare_array(self, full, kind, descriptor)
         full = DISTURBANCE_PREFIX + 'permanent_load'
         values[full] = self.declare_parameter(full, 0.0, ParameterDescriptor(
             name=full, description='extra load torque present from t = 0 [N·m]')).value

@@ -10,6 +10,7 @@ from __future__ import annotations
 import array
 import contextlib
 import dataclasses
+import difflib
 import gc
 import inspect
 import math
@@ -34,8 +35,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_
 
 from pam_sim.parameters import check_value
 
-__all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_config',
-           'range_text', 'refuse_invalid', 'run_node', 'spin_events', 'Topics']
+__all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_array',
+           'declare_config', 'range_text', 'refuse_invalid', 'run_node', 'spin_events', 'Topics',
+           'undeclared_overrides']
 
 
 class Topics:
@@ -151,6 +153,22 @@ def _plain(value: Any) -> Any:
     unchecked: a list then, so every element is held to the spec.
     """
     return list(value) if isinstance(value, array.array) else value
+
+
+def declare_array(node: Node, name: str, kind: Parameter.Type,
+                  descriptor: ParameterDescriptor) -> list[Any]:
+    """
+    Declare the array parameter ``name`` of type ``kind``, ``[]`` unless overridden.
+
+    rclpy cannot take ``[]`` as a typed default (it reads it as a byte array), and a parameter
+    declared with its type alone stays unset; a ``get_parameters`` request that names an unset
+    parameter is answered with no value at all (``ros2 param dump`` then shows none of the
+    node's), so an empty array is set here. Not for read-only descriptors (refused).
+    """
+    declared = node.declare_parameter(name, kind, descriptor)
+    if declared.type_ == Parameter.Type.NOT_SET:
+        node.set_parameters([Parameter(name, kind, [])])
+    return list(node.get_parameter(name).value)
 
 
 def declare_config(node: Node, config: Any, prefix: str = '', read_only: bool = False) -> Any:
@@ -372,6 +390,11 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
     if {'-h', '--help'} & set(own_arguments):
         print(_usage(executable, make_node))
         return 0
+    if own_arguments:
+        print(f'{executable}: error: unrecognized arguments: {" ".join(own_arguments)} (a node '
+              f'takes ROS arguments only: {executable} --ros-args -p NAME:=VALUE ...; '
+              f'{executable} --help)', file=sys.stderr)
+        return 2
     prepare_ros_environment()
     try:
         rclpy.init(args=args)
@@ -389,6 +412,8 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
         except (ParameterException, *startup_errors) as error:
             print(f'{executable}: error: {_one_line(error)}', file=sys.stderr)
             return 2
+        for line in undeclared_overrides(node):
+            node.get_logger().warning(line)
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -403,6 +428,26 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def undeclared_overrides(node: Node) -> list[str]:
+    """
+    Return one line per parameter given to ``node`` that it does not declare (and so ignores).
+
+    rclpy drops a ``-p`` or ``--params-file`` value whose name the node never declares,
+    silently: ``-p mdoe:=lockstep`` would give a realtime run. A near miss of a declared name
+    is named (``did you mean 'mode'?``).
+    """
+    # rclpy keeps the overrides it was given (command line, params files, the constructor's
+    # parameter_overrides) in this attribute; it has no public accessor.
+    given = getattr(node, '_parameter_overrides', {})
+    declared = node.list_parameters([], 0).names
+    lines = []
+    for name in sorted(n for n in given if not node.has_parameter(n)):
+        close = difflib.get_close_matches(name, declared, n=1, cutoff=0.75)
+        lines.append(f'parameter {name!r} is not one of {node.get_name()}\'s and is ignored'
+                     + (f" (did you mean {close[0]!r}?)" if close else ''))
+    return lines
 
 
 def _usage(executable: str, make_node: Callable[[], Node]) -> str:

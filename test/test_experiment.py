@@ -222,6 +222,14 @@ def test_node_refusing_a_parameter_is_one_line(tmp_path, capsys):
     assert len(err) == 1 and 'mrls_estimator refused its parameters' in err[0]
 
 
+def test_a_scenario_key_no_node_declares_is_one_line(tmp_path, capsys):
+    path = _scenario(tmp_path, duration=1.0, estimator={'forgeting': 'fixed'})
+    assert experiment([str(path), '--no-bag', '--output', str(tmp_path / 'out')]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["pam_experiment: error: short_step: parameter 'forgeting' is not one of "
+                   "mrls_estimator's and is ignored (did you mean 'forgetting'?)"]
+
+
 class _nothing:
     def __enter__(self):
         return self

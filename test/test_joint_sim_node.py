@@ -307,6 +307,30 @@ def test_invalid_value_at_start_exits_2_with_one_line(override, reason, ros_subp
     assert len(lines) == 1 and reason in lines[0] and lines[0].startswith('joint_sim:'), lines
 
 
+def test_arguments_before_ros_args_exit_2_with_one_line(ros_subprocess_env):
+    script = Path(sys.executable).parent / 'joint_sim'
+    result = subprocess.run([str(script), '--bogus', '--ros-args', '-p', 'mode:=lockstep'],
+                            env=ros_subprocess_env, capture_output=True, text=True, timeout=60,
+                            stdin=subprocess.DEVNULL)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert lines[0].startswith('joint_sim: error: unrecognized arguments: --bogus')
+
+
+def test_a_parameter_the_node_does_not_declare_is_named(ros_context):
+    """rclpy ignores it silently; the node's warning names it and the near miss."""
+    from pam_sim.ros_common import undeclared_overrides
+
+    sim = make_sim(ros_context, mdoe='lockstep', forgetting='fixed', seed=3)
+    try:
+        assert sim.get_parameter('mode').value == 'realtime'      # what the typo gives
+        assert undeclared_overrides(sim) == [
+            "parameter 'forgetting' is not one of joint_sim's and is ignored",
+            "parameter 'mdoe' is not one of joint_sim's and is ignored (did you mean 'mode'?)"]
+    finally:
+        sim.destroy_node()
+
+
 def test_namespace_moves_every_topic_but_clock(ros_context, spin_nodes, wait_until):
     sim = JointSimNode(context=ros_context, namespace='/pam', parameter_overrides=[
         Parameter('mode', value='lockstep'), Parameter('start_subscribers', value=0),

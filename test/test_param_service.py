@@ -286,3 +286,41 @@ def test_joint_sim_parameters_at_run_time(tmp_path: Path) -> None:
         check_refused(client, 'pam.inertia', [-0.03])
         check_refused(client, 'mode', ['turbo'])
         assert simulator.alive(), harness.outputs()
+
+
+def test_every_node_answers_for_all_its_parameters(ros_context, spin_nodes, tmp_path) -> None:
+    """
+    A get_parameters request naming every parameter (``ros2 param dump``) gets every value.
+
+    rclpy answers a request that names one unset parameter with no value at all: the
+    disturbance arrays and the recorder's ``types`` are declared set (empty).
+    """
+    import rclpy
+    from rcl_interfaces.srv import GetParameters, ListParameters
+
+    from pam_control.controller_node import MvcControllerNode
+    from pam_control.estimator_node import MrlsEstimatorNode
+    from pam_control.trajectory_node import TrajectoryGeneratorNode
+    from pam_identify.bag_recorder_node import BagRecorderNode
+    from pam_sim.joint_sim_node import JointSimNode
+    from rclpy.parameter import Parameter
+
+    nodes = [JointSimNode(context=ros_context), MrlsEstimatorNode(context=ros_context),
+             MvcControllerNode(context=ros_context), TrajectoryGeneratorNode(context=ros_context),
+             BagRecorderNode(context=ros_context, parameter_overrides=[
+                 Parameter('output', value=str(tmp_path / 'bag'))])]
+    client_node = rclpy.create_node('param_dump', context=ros_context)
+    spin_nodes(client_node, *nodes)
+    for node in nodes:
+        name = node.get_name()
+        listing = client_node.create_client(ListParameters, f'/{name}/list_parameters')
+        getter = client_node.create_client(GetParameters, f'/{name}/get_parameters')
+        assert listing.wait_for_service(timeout_sec=10.0) and getter.wait_for_service(10.0)
+        names = listing.call(ListParameters.Request(), timeout_sec=10.0).result.names
+        values = getter.call(GetParameters.Request(names=names), timeout_sec=10.0).values
+        assert len(names) > 5 and len(values) == len(names), (name, len(values), len(names))
+        if name == 'joint_sim':
+            loads = values[names.index('disturbance.load_times')]
+            assert list(loads.double_array_value) == []
+        if name == 'bag_recorder':
+            assert list(values[names.index('types')].string_array_value) == ['']
