@@ -318,7 +318,7 @@ def test_arguments_before_ros_args_exit_2_with_one_line(ros_subprocess_env):
 
 
 def test_a_parameter_the_node_does_not_declare_is_named(ros_context):
-    """rclpy ignores it silently; the node's warning names it and the near miss."""
+    """The node names a parameter it does not declare (rclpy ignores it silently)."""
     from pam_sim.ros_common import undeclared_overrides
 
     sim = make_sim(ros_context, mdoe='lockstep', forgetting='fixed', seed=3)
