@@ -717,6 +717,19 @@ def _progress_printer(scenario: Scenario, law: str | None,
     return report
 
 
+def _headline(result: RunResult) -> str:
+    """Tracking error of a closed-loop run; what the joint and valve did in an open-loop one."""
+    m = result.metrics
+    if result.scenario.open_loop:        # nothing tracks the reference: no tracking error
+        angle, voltage = np.degrees(result.series.angle), result.series.voltage
+        return (f'open loop, angle {np.nanmin(angle):.1f} .. {np.nanmax(angle):.1f} deg, valve '
+                f'{np.nanmin(voltage):.2f} .. {np.nanmax(voltage):.2f} V'
+                f'{", bag " + str(result.bag) if result.bag else ""}')
+    return (f'RMS {math.degrees(m.rms_error):.2f} deg, max {math.degrees(m.max_error):.2f} deg'
+            f'{", fallback used" if result.fallback_used else ""}'
+            f'{", DIVERGED" if m.diverged else ""}')
+
+
 def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
     """Run the CLI with arguments ``argv``; return the exit code."""
     out = out or sys.stdout
@@ -744,13 +757,10 @@ def experiment(argv: Sequence[str] | None = None, out: Any = None) -> int:
                     storage=args.storage, record_bag=not args.no_bag, executor=args.executor,
                     wall_timeout=args.timeout, controller_overrides=overrides,
                     progress=_progress_printer(scenario, law))
-                m = result.metrics
-                print(f'{scenario.name} [{result.law}]: RMS {math.degrees(m.rms_error):.2f} deg, '
-                      f'max {math.degrees(m.max_error):.2f} deg'
-                      f'{", fallback used" if result.fallback_used else ""}'
-                      f'{", DIVERGED" if m.diverged else ""} '
-                      f'({m.duration:.0f} s simulated in {result.wall_seconds:.1f} s, '
-                      f'{result.speed:.0f}x real time)', file=out, flush=True)
+                print(f'{scenario.name} [{result.law}]: {_headline(result)} '
+                      f'({result.metrics.duration:.0f} s simulated in '
+                      f'{result.wall_seconds:.1f} s, {result.speed:.0f}x real time)',
+                      file=out, flush=True)
                 results.append(result)
         path = write_results(results, args.output)
     except (ExperimentError, ScenarioError, ModelError, ConfigError, OSError) as err:

@@ -380,8 +380,10 @@ def zoh_align(output_time_ns: np.ndarray, input_time_ns: np.ndarray, input_value
     -------
     (int, numpy.ndarray, int)
         ``k0``, the first output sample that has an input (earlier ones are dropped),
-        ``u(k)`` for ``k = k0 .. N-1``, and how many of the periods ``k0+1 .. N-1`` have no
-        input of their own (the one before held).
+        ``u(k)`` for ``k = k0 .. N-1``, and how many of the periods ``k0+1 .. N-2`` have no
+        input of their own (the one before held). The last period, after the last output,
+        is not counted: its output is not in the data, and a source that stops with it
+        (joint_sim's ``valve_applied`` at the end of a run) sends no input for it.
 
     """
     t = np.asarray(output_time_ns, dtype=np.int64)
@@ -389,7 +391,7 @@ def zoh_align(output_time_ns: np.ndarray, input_time_ns: np.ndarray, input_value
     index = np.searchsorted(np.asarray(input_time_ns, dtype=np.int64), boundaries,
                             side='left') - 1
     k0 = int(np.argmax(index >= 0)) if np.any(index >= 0) else t.size
-    held = int(np.count_nonzero(np.diff(index[k0:]) == 0))
+    held = int(np.count_nonzero(np.diff(index[k0:-1]) == 0))
     return k0, np.asarray(input_values, dtype=float)[index[k0:]], held
 
 

@@ -46,7 +46,7 @@ from pam_identify.arx import ModelError
 from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
 from pam_identify.bag_repair import reindex_bag
 from pam_identify.ga import GaSettings
-from pam_identify.identification import identify
+from pam_identify.identification import MAX_ORDER, identify
 from pam_identify.model_file import save_model
 from pam_identify.objective import MAX_DELAY, IdentificationError
 from pam_sim.parameters import ConfigError
@@ -237,9 +237,12 @@ def _print_summary(stream: TextIO, results: dict[str, Any], data: Identification
               f'{data.input_topic} message of their own, u held from the one before (messages '
               'lost, e.g. by a recorder that fell behind, or an input slower than the samples)',
               file=stream)
+    drifting = []
     for name, result in results.items():
         model = result.model
         fit = fit_percent(data.y, simulate_model(model, data))
+        if model.integrator and fit < 0.0:
+            drifting.append(name)
         text = (f'{name:>3}: a = [{", ".join(f"{v:.6g}" for v in model.a)}], '
                 f'b = [{", ".join(f"{v:.6g}" for v in model.b)}] rad/V, d = {model.delay}, '
                 f'{result.criterion} MSE {result.mse:.4g} rad², fit {fit:.1f} %')
@@ -247,6 +250,12 @@ def _print_summary(stream: TextIO, results: dict[str, Any], data: Identification
             y_val = simulate_model(model, validation)
             text += f', validation fit {fit_percent(validation.y, y_val):.1f} %'
         print(text + f', {result.evaluations} evaluations, {result.seconds:.2f} s', file=stream)
+    if drifting:
+        print(f'note: {", ".join(drifting)}: an integrator model run free over the whole record '
+              'adds up every error of its gain (the joint integrates the valve voltage), so a '
+              'negative fit is expected; its one-step error, the criterion of least squares, '
+              'and the closed loop judge it (GPC predicts 0.25 s ahead from each measurement)',
+              file=stream)
     if out is not None:
         print(f'model ({chosen}) written to {out}', file=stream)
     if report_dir is not None:
@@ -295,9 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
             '    integrator, offset, sample_time, input_offset, output_unit, covariance,\n'
             '    noise_variance}) for mrls_estimator and mvc_controller (--ros-args\n'
             '    --params-file FILE). With --method all it holds the method with the highest\n'
-            '    fitness (MGA on ties); the covariance sigma^2 inv(Phi^T Phi) is included when\n'
-            '    the method gives one (least squares), noise_variance (sigma^2 of the one-step\n'
-            '    prediction error [rad^2]) always.\n'
+            '    fitness (MGA on ties); noise_variance (sigma^2 of the model\'s one-step\n'
+            '    prediction error [rad^2]) and the covariance sigma^2 inv(Phi^T Phi) over the\n'
+            '    data\'s regression with that sigma^2, for every method.\n'
             '  --report-dir: identification.json, identification.md (Table 1 in rad and in\n'
             '    degrees), data.png, convergence.png (Figs. 3-4), outputs.png (Fig. 5),\n'
             '    frequency_response.png (Fig. 6, beside a Welch estimate), residuals.png and\n'
@@ -309,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('bag', type=Path, metavar='BAG',
                         help='rosbag2 directory (mcap or sqlite3) or a single .mcap/.db3 file')
     parser.add_argument('--method', choices=(*METHODS, 'all'), default='mga',
-                        help='ls: least squares (equation error, with covariance); ga: simple '
+                        help='ls: least squares (equation error); ga: simple '
                              'binary GA (paper baseline); mga: the modified GA of §2.2 with a '
                              'final local refinement; all: the three (default: %(default)s)')
     parser.add_argument('--criterion', choices=('simulation', 'prediction'),
@@ -318,9 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
                              'prediction error; LS always minimises the equation error but is '
                              'reported with this criterion (default: %(default)s)')
     parser.add_argument('--na', type=_positive_int, default=2,
-                        help='order of A(q^-1) (default: %(default)s)')
+                        help=f'order of A(q^-1), 1..{MAX_ORDER} (default: %(default)s)')
     parser.add_argument('--nb', type=_positive_int, default=2,
-                        help='number of B coefficients (default: %(default)s)')
+                        help=f'number of B coefficients, 1..{MAX_ORDER} (default: %(default)s)')
     parser.add_argument('--integrator', action='store_true',
                         help='fit the integrator-constrained form A Δy = q^-d B u + c that the '
                              'GPC controller needs')

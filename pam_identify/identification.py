@@ -34,9 +34,10 @@ class IdentificationResult:
     method : str
         ``'ls'``, ``'ga'`` or ``'mga'``.
     model : ArxModel
-        The identified model (``covariance`` set by least squares only; ``noise_variance`` by
-        every method: the one-step prediction-error variance ``RSS / (M - p)`` of this model,
-        which for least squares is its residual variance).
+        The identified model, with ``noise_variance``, the one-step prediction-error variance
+        ``RSS / (M - p)`` of this model (for least squares its residual variance), and
+        ``covariance`` ``σ² (ΦᵀΦ)⁻¹`` over the data's regression with that ``σ²``, by every
+        method (:func:`~pam_identify.least_squares.equation_error_fit`).
     criterion : str
         Which error ``mse`` and ``fitness`` measure: ``'simulation'`` (free-run output
         error) or ``'prediction'`` (one-step). Least squares always *minimises* the

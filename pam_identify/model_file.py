@@ -17,11 +17,11 @@ The file format, also given in ``msg_conventions.md``::
           covariance: [...]      # optional, row-major n×n over [a, b, (c)]
           noise_variance: 3.0e-06  # optional σ² of the equation error [output_unit²]
 
-``covariance`` is the parameter covariance ``σ² (ΦᵀΦ)⁻¹`` (least squares) and
+``covariance`` is the parameter covariance ``σ² (ΦᵀΦ)⁻¹`` of least squares over the data's
+regression (for a GA/MGA model with that model's own ``σ²``, ``equation_error_fit``) and
 ``noise_variance`` that ``σ²``: the variance of the equation (one-step prediction) error, of
-``Δy`` with an integrator (GA/MGA: of their final model). The estimator starts from
-``C0 = covariance / noise_variance`` (``pam_control.mrls``). Either key may be absent (a
-hand-written file; GA/MGA give no covariance).
+``Δy`` with an integrator. The estimator starts from ``C0 = covariance / noise_variance``
+(``pam_control.mrls``). Either key may be absent (a hand-written file).
 
 The ``/**`` wildcard makes the same file load into ``mrls_estimator`` and ``mvc_controller``.
 """

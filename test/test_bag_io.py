@@ -138,8 +138,9 @@ def test_zoh_alignment_is_exact(tmp_path: Path, storage: str) -> None:
     assert data.u[0] == pytest.approx(0.2) and data.u[1] == pytest.approx(0.4)
     assert data.u[3] == pytest.approx(0.4) and data.u[4] == pytest.approx(0.5)
     assert data.dropped_leading == 0
-    # periods with no input of their own (u held): 20-40 ms, 50-200 ms and after 210 ms
-    assert data.held_periods == 2 + 15 + 9
+    # periods with no input of their own (u held): 20-40 ms, 50-200 ms and 210-290 ms (the
+    # period after the last output, 290-300 ms, is not counted)
+    assert data.held_periods == 2 + 15 + 8
 
 
 def test_zoh_drops_outputs_before_the_first_input() -> None:
@@ -148,7 +149,16 @@ def test_zoh_drops_outputs_before_the_first_input() -> None:
     # u(k) needs an input before t_(k+1): the first is at 25 < t_3 = 30, so k0 = 2
     assert k0 == 2
     np.testing.assert_array_equal(u, [1.0, 1.0, 2.0, 2.0])
-    assert held == 2                       # [30, 40) and [50, 60) have no input of their own
+    assert held == 1                       # [30, 40) has no input of its own ([50, 60) is
+    #                                        after the last output: not counted)
+
+
+def test_an_input_that_ends_with_the_run_holds_no_period() -> None:
+    # joint_sim's valve_applied: one before each period, none after the last state
+    t = 10 * np.arange(6)
+    k0, u, held = zoh_align(t, t[:-1] + 1, np.arange(5.0), 10)
+    assert k0 == 0 and held == 0
+    np.testing.assert_array_equal(u, [0.0, 1.0, 2.0, 3.0, 4.0, 4.0])
 
 
 def test_log_time_is_used_when_stamps_are_zero(tmp_path: Path) -> None:

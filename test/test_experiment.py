@@ -135,6 +135,11 @@ def test_open_loop_prbs_run(tmp_path):
     assert result.law == 'open_loop' and not result.metrics.diverged
     assert set(np.round(result.series.voltage, 6)) == {4.8, 5.2}
     assert result.series.parameters.size == 0
+    # the CLI's line says what the joint and valve did, not a tracking error nothing tracked
+    out = io.StringIO()
+    assert experiment([str(path), '--no-bag', '--output', str(tmp_path / 'out')], out=out) == 0
+    [line] = [text for text in out.getvalue().splitlines() if text.startswith('short_prbs')]
+    assert 'open loop, angle ' in line and 'valve 4.80 .. 5.20 V' in line and 'RMS' not in line
 
 
 def test_progress_lines_name_what_runs(tmp_path, capsys):
