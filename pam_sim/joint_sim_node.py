@@ -546,8 +546,8 @@ class JointSimNode(Node):
                 effort=m.effort))
 
     def destroy_node(self) -> None:
-        """Log the counters, then destroy the node."""
-        if self.context.ok() and not self.finished:
+        """Log the counters (also after a signal shut the context down), then destroy."""
+        if not self.finished:
             self.get_logger().info('stopped: ' + self.counters_line())
         super().destroy_node()
 

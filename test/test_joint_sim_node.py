@@ -317,6 +317,24 @@ def test_arguments_before_ros_args_exit_2_with_one_line(ros_subprocess_env):
     assert lines[0].startswith('joint_sim: error: unrecognized arguments: --bogus')
 
 
+def test_sigint_ends_with_the_counters_line(ros_subprocess_env):
+    import signal
+
+    script = Path(sys.executable).parent / 'joint_sim'
+    process = subprocess.Popen([str(script), '--ros-args', '-p', 'command_timeout:=10.0'],
+                               env=ros_subprocess_env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+    try:
+        assert 'realtime, plant pam' in process.stdout.readline()     # it runs
+        time.sleep(0.5)
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=30)
+    finally:
+        process.kill()
+    assert process.returncode == 0, output
+    assert 'stopped: steps=' in output and 'watchdog=' in output, output
+
+
 def test_a_parameter_the_node_does_not_declare_is_named(ros_context):
     """The node names a parameter it does not declare (rclpy ignores it silently)."""
     from pam_sim.ros_common import undeclared_overrides
