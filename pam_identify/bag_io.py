@@ -193,8 +193,9 @@ def _storage_path(path: Path) -> Path:
         files = sorted(p.name for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
         if files:  # a recording whose writer never closed (recorder killed, power lost)
             raise BagError(path, f'not a complete rosbag2 bag: no metadata.yaml beside {files} '
-                                 '(recorder killed before it closed the bag?); rebuild it with '
-                                 f'`pam_identify reindex {path}` (or `ros2 bag reindex`)')
+                                 '(still being recorded, or its recorder killed before it '
+                                 'closed the bag?); once its recorder has exited, rebuild it '
+                                 f'with `pam_identify reindex {path}` (or `ros2 bag reindex`)')
         raise BagError(path, 'not a rosbag2 bag (no metadata.yaml)')
     if path.suffix not in STORAGE_SUFFIXES:
         raise BagError(path, 'not a rosbag2 bag (expected a bag directory, a .mcap or a .db3 '

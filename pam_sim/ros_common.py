@@ -455,9 +455,10 @@ def _usage(executable: str, make_node: Callable[[], Node]) -> str:
     return (f'usage: {executable} [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
             f'[-r __ns:=/NS]]\n\n'
             f'{summary}\n\n'
-            f'Parameters, with units and ranges: params/{executable}.yaml (installed under\n'
-            f'share/pam_manipulator/params/), msg_conventions.md, or `ros2 param describe` on\n'
-            f'the running node. Topics are relative: -r __ns:=/pam moves them.')
+            f'Parameters, with units and ranges: params/{executable}.yaml (in the source tree;\n'
+            f'share/pam_manipulator/params/ in a colcon install), msg_conventions.md, or\n'
+            f'`ros2 param describe` on the running node. Topics are relative: -r __ns:=/pam\n'
+            f'moves them.')
 
 
 def _one_line(error: BaseException) -> str:
