@@ -204,6 +204,9 @@ class GpcLaw:
         else:
             big_g = np.concatenate(([0.0], g))[self._toeplitz_index]
             gain = np.linalg.solve(big_g.T @ big_g + self._lambda * np.eye(nu), big_g.T)[0]
+        if not np.all(np.isfinite(gain)):     # λ = 0 and a model with no gain over N1..N2
+            raise ArithmeticError(f'GPC gains are not finite for this model (b = {model.b}, '
+                                  f'move_weight {c.move_weight}): no output to compute')
         full_gain = np.zeros(n2)
         full_gain[n1 - 1:] = gain
         self._gain_free = full_gain @ predictor.free_map

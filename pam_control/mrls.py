@@ -65,8 +65,9 @@ class MrlsConfig:
         'for a model in deg the factor is divided by (180/π)²)',
         0.0, 1e12, exclusive_minimum=True))
     max_covariance_trace: float = field(default=1e6, metadata=spec(
-        '', 'upper bound on trace(C); C is scaled down when it grows beyond it', 0.0, 1e15,
-        exclusive_minimum=True))
+        '', 'upper bound on trace(C); C is scaled down when it grows beyond it (fixed '
+        'forgetting without excitation winds C up to it; at 1e15 rounding made C indefinite)',
+        0.0, 1e10, exclusive_minimum=True))
     dead_zone: float = field(default=1.5 * ENCODER_QUANTUM, metadata=spec(
         'rad', 'no update while |prediction error| <= dead_zone (encoder quantisation, '
         '1 quantum = 2π/3600 rad)', 0.0, 1.0))
@@ -196,6 +197,8 @@ class MrlsEstimator:
         n = self._na + self._nb + (1 if self._with_offset else 0)
         self._n = n
         self._theta0 = initial_model.parameter_vector(self._with_offset)
+        #: c of the initial model, part of every prediction while it is not estimated
+        self._fixed_offset = 0.0 if self._with_offset else initial_model.offset
         variance = initial_model.noise_variance
         # σ² [output unit²] of C = covariance / σ²; covariance_scale is per rad².
         self._noise_variance = variance if variance is not None and variance > 0.0 else (
@@ -236,12 +239,10 @@ class MrlsEstimator:
         """Back to the initial model and covariance, with empty regressor history."""
         self._theta = self._theta0.copy()
         self._covariance = self._covariance0.copy()
-        self._trace = float(np.trace(self._covariance))
         self._phi_f = self.config.phi0
         self._lambda = self.config.lambda0
         self._nu = self.config.nu0
-        self._good = (self._theta, self._covariance, self._trace, self._phi_f, self._lambda,
-                      self._nu)
+        self._good = (self._theta, self._covariance, self._phi_f, self._lambda, self._nu)
         # regressor: [-y or -Δy lags (na)] + [u lags (nb + delay)]; newest first.
         self._y_lags = [math.nan] * self._na
         self._u_lags = [math.nan] * (self._nb + self._delay)
@@ -274,7 +275,6 @@ class MrlsEstimator:
         if same_size:
             other._theta = self._theta.copy()
             other._covariance = self._covariance.copy()
-            other._trace = self._trace
             other._noise_variance = self._noise_variance
             other._good = self._good
         old = self.config
@@ -390,7 +390,7 @@ class MrlsEstimator:
     def _estimate(self, phi: np.ndarray, target: float) -> bool:
         theta = self._theta
         covariance = self._covariance
-        error = target - float(theta @ phi)
+        error = target - self._fixed_offset - float(theta @ phi)
         self._error = error
         if abs(error) <= self._dead_zone:
             self._dead_zone_skips += 1
@@ -411,7 +411,6 @@ class MrlsEstimator:
             epsilon = phi_f - (1.0 - phi_f) / xi                         # eq. 16
             gain = epsilon / (phi_f * (1.0 + xi))                        # 1/(1/ε + ξ), eq. 15
             covariance = covariance - gain * np.outer(c_phi, c_phi)
-            self._trace -= gain * float(c_phi @ c_phi)
             self._lambda = phi_f * (self._lambda + error * error / (1.0 + xi))   # eq. 20
             nu = self._nu = phi_f * (self._nu + 1.0)                     # eq. 18
             eta = error * error / self._lambda                           # eq. 19
@@ -423,19 +422,21 @@ class MrlsEstimator:
             new_theta = theta + c_phi * (error / (lam + xi))             # eq. 11
             gain = 1.0 / (lam + xi)
             covariance = (covariance - gain * np.outer(c_phi, c_phi)) / lam   # eq. 12
-            self._trace = (self._trace - gain * float(c_phi @ c_phi)) / lam
-        if self._trace > self.config.max_covariance_trace:
-            covariance = covariance * (self.config.max_covariance_trace / self._trace)
-            self._trace = self.config.max_covariance_trace
+        # The trace itself, not one carried from step to step: under fixed forgetting a
+        # carried trace's rounding error grows by 1/λ a step (1e6 against a true 0.08 after
+        # 5000 steps at λ = 0.98), and the cap then shrank the real C.
+        trace = float(np.trace(covariance))
+        if trace > self.config.max_covariance_trace:
+            covariance = covariance * (self.config.max_covariance_trace / trace)
         if not (float(new_theta @ new_theta) < self._max_norm2
-                and math.isfinite(self._trace)
+                and math.isfinite(trace)
                 and math.isfinite(float(covariance.sum())) and self._phi_f > 0.0
                 and math.isfinite(self._phi_f) and math.isfinite(self._lambda)):
             return self._reset_to_good()
         new_theta = self._project(theta, new_theta)
         self._theta = new_theta
         self._covariance = covariance
-        self._good = (new_theta, covariance, self._trace, self._phi_f, self._lambda, self._nu)
+        self._good = (new_theta, covariance, self._phi_f, self._lambda, self._nu)
         self._updates += 1
         self._model_cache = None
         return True
@@ -462,8 +463,7 @@ class MrlsEstimator:
         return old
 
     def _reset_to_good(self) -> bool:
-        (self._theta, self._covariance, self._trace, self._phi_f, self._lambda,
-         self._nu) = self._good
+        self._theta, self._covariance, self._phi_f, self._lambda, self._nu = self._good
         self._resets += 1
         self._model_cache = None
         return False

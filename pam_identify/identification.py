@@ -159,7 +159,9 @@ def identify(method: str, u: np.ndarray, y: np.ndarray, *, na: int = 2, nb: int 
         Input deviation from the operating point (5 V) [V], shape (N,); ``u[k]`` is the
         input held over ``[t_k, t_(k+1))``, so ``y[k+1]`` depends on ``u[k]`` (eq. 8).
     y : numpy.ndarray
-        Output [rad, or any unit: the model is in the unit of ``y``], shape (N,).
+        Output [rad], shape (N,). The model is labelled ``output_unit='rad'``; for ``y`` in
+        another unit the coefficients are in that unit, but the label is not (convert
+        ``y`` to rad first, or relabel the model with ``dataclasses.replace``).
     na, nb : int
         Orders of ``A`` and ``B`` (paper: 2, 2).
     integrator : bool

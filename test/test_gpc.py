@@ -204,3 +204,12 @@ def test_a_missing_reading_keeps_the_move_history_aligned() -> None:
     moves = np.diff(outputs)[::-1]        # newest first; the newest enters at the next sample
     assert len(law._du_f) == 3 and moves[2] != 0.0      # the move before the missing one
     np.testing.assert_allclose(law._du_f, moves[1:4], atol=1e-12)
+
+
+def test_a_model_without_gain_and_no_move_weight_is_refused() -> None:
+    """λ = 0 and B = 0: (GᵀG + λI) is singular; the law says so instead of a NaN turned 5 V."""
+    law = make_law('gpc', move_weight=0.0)
+    dead = ArxModel(a=(-0.5,), b=(0.0,))
+    with np.errstate(divide='ignore', invalid='ignore'), \
+            pytest.raises(ArithmeticError, match='not finite'):
+        law.compute(0.0, np.zeros(31), dead)

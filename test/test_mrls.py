@@ -71,6 +71,39 @@ def test_converges_to_true_coefficients(forgetting: str) -> None:
     assert estimator.model.a == pytest.approx(TRUE_A, abs=0.01)
 
 
+def test_fixed_forgetting_keeps_tracking_over_long_runs() -> None:
+    """
+    λ = 0.98 over 15 000 updates, b changing at 10 000: as a textbook RLS, re-converged.
+
+    A trace carried from step to step instead of taken from C drifted by 1/λ a step (1e6
+    against a true 0.08 after 5000 steps), and the cap then shrank the real C: b ended at
+    (0.61, 0.22) of (0.8, 0.1).
+    """
+    rng = np.random.default_rng(8)
+    u = prbs(15_000, rng, amplitude=0.2, bit=5)
+    y = simulate(lambda k: (-1.5, 0.7), lambda k: (0.5, 0.3) if k < 10_000 else (0.8, 0.1), u,
+                 2e-3, rng)
+    estimator = MrlsEstimator(start_model(), MrlsConfig(
+        forgetting='fixed', forgetting_factor=0.98, dead_zone=0.0))
+    feed(estimator, u, y)
+    np.testing.assert_allclose(estimator.theta, [-1.5, 0.7, 0.8, 0.1], atol=0.01)
+    assert estimator.diagnostics.resets == 0
+    assert estimator.diagnostics.covariance_trace < 100.0   # bounded, nowhere near the cap
+
+
+def test_a_fixed_offset_is_part_of_the_prediction() -> None:
+    """Not estimated, the model's c still enters ê: started at the truth, it stays there."""
+    rng = np.random.default_rng(3)
+    truth = ArxModel(a=(-0.9,), b=(0.02, 0.01), integrator=True, offset=2e-3)
+    u = prbs(3000, rng, amplitude=0.2, bit=5)
+    y = truth.simulate(u)
+    estimator = MrlsEstimator(truth, MrlsConfig(dead_zone=0.0, max_abs_output=1e6))
+    feed(estimator, u, y)
+    assert abs(estimator.diagnostics.prediction_error) < 1e-9
+    np.testing.assert_allclose(estimator.theta, [-0.9, 0.02, 0.01], atol=1e-6)
+    assert estimator.model.offset == 2e-3
+
+
 def test_adaptive_forgetting_reconverges_faster_than_none() -> None:
     rng = np.random.default_rng(2)
     change = 1500
