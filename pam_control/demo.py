@@ -43,6 +43,7 @@ from pam_control.mvc import MvcConfig, cancellation_problem
 from pam_control.scenario import ScenarioError, find_scenario
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import load_model
+from pam_sim.cli_parser import OneLineParser
 
 __all__ = ['PAPER_SCENARIOS', 'QUICK_SCENARIOS', 'demo', 'main']
 
@@ -64,17 +65,11 @@ class DemoError(RuntimeError):
     """A step of the demo failed (the message says which)."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2
-        print(f'{PROG}: error: {message}', file=sys.stderr)
-        raise SystemExit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Build the command-line interface of ``pam_demo``."""
-    parser = _Parser(prog=PROG, description='Record a PRBS experiment, identify the joint '
-                     '(LS, GA, MGA), run the paper\'s scenarios with each control law and '
-                     'write a Markdown report.')
+    parser = OneLineParser(prog=PROG, description='Record a PRBS experiment, identify the '
+                           'joint (LS, GA, MGA), run the paper\'s scenarios with each control '
+                           'law and write a Markdown report.')
     parser.add_argument('--output', type=Path, required=True, metavar='DIR',
                         help='folder for the bags, models, metrics, figures and report.md '
                         '(created if missing; the files of an earlier run in it are replaced)')

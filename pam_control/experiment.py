@@ -55,6 +55,7 @@ from pam_control.scenario import (LAWS, Scenario, ScenarioError, find_scenario,
 from pam_control.trajectory import TrajectoryConfig, make_trajectory
 from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, load_model, model_to_parameters
+from pam_sim.cli_parser import EXIT_BAD_INPUT, OneLineParser
 from pam_sim.parameters import ConfigError
 
 __all__ = ['ExperimentError', 'LoopTiming', 'RunResult', 'run_scenario', 'write_results',
@@ -64,7 +65,6 @@ __all__ = ['ExperimentError', 'LoopTiming', 'RunResult', 'run_scenario', 'write_
 PROG = 'pam_experiment'
 EXECUTORS = ('events', 'single')
 OPEN_LOOP = 'open_loop'
-EXIT_BAD_INPUT = 2
 #: Law labels beyond ``LAWS``: the node's ``law`` and the controller parameters that make them.
 LAW_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     'mvc_literal': ('mvc', {'mvc.mvc_strict': True}),   # the paper's eqs. 21-32, no refusal
@@ -638,15 +638,9 @@ def comparison_table(results: Sequence[RunResult]) -> str:
     return '\n'.join(lines)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2
-        print(f'{PROG}: error: {message}', file=sys.stderr)
-        raise SystemExit(EXIT_BAD_INPUT)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Build the command-line interface of ``pam_experiment``."""
-    parser = _Parser(
+    parser = OneLineParser(
         prog=PROG, description='Run scenarios through the whole loop (joint_sim lockstep, '
         'mrls_estimator, mvc_controller, trajectory_generator, bag_recorder) in one process; '
         'write metrics.json and plots.')

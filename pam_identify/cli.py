@@ -49,6 +49,7 @@ from pam_identify.ga import GaSettings
 from pam_identify.identification import MAX_ORDER, identify
 from pam_identify.model_file import save_model
 from pam_identify.objective import MAX_DELAY, IdentificationError
+from pam_sim.cli_parser import EXIT_BAD_INPUT, OneLineParser
 from pam_sim.parameters import ConfigError
 
 __all__ = ['identify_bag', 'build_parser', 'main', 'METHODS']
@@ -57,7 +58,6 @@ PROG = 'pam_identify'
 METHODS = ('ls', 'ga', 'mga')
 EXIT_OK = 0
 EXIT_FAILURE = 1
-EXIT_BAD_INPUT = 2
 
 
 class OutputError(ValueError):
@@ -286,7 +286,7 @@ def _positive_int(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of ``pam_identify``."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             'Identify the ARX model of the PAM joint offline from a rosbag2 bag (paper §2-3).\n\n'
@@ -379,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def build_reindex_parser() -> argparse.ArgumentParser:
     """Build the argument parser of ``pam_identify reindex``."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=f'{PROG} reindex', description=(
             'Rebuild metadata.yaml of a rosbag2 bag directory from its storage files, like '
             '`ros2 bag reindex`: for a bag whose recorder was killed (SIGKILL, power loss) '

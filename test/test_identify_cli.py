@@ -177,6 +177,20 @@ def test_help_explains_every_flag() -> None:
     assert 'A(q^-1) y(k) = q^-d B(q^-1) u(k) + c' in text and '[rad]' in text
 
 
+@pytest.mark.parametrize('args, message', [
+    ([], 'the following arguments are required: BAG'),
+    (['bag', '--na', '0'], "argument --na: expected a positive integer, got 0"),
+    (['reindex'], 'the following arguments are required: BAG'),
+])
+def test_usage_errors_are_one_line(args: list[str], message: str,
+                                   capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(args)
+    assert exit_info.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('pam_identify') and message in lines[0], lines
+
+
 # -- bad input: exit 2, one line, no traceback, nothing written -------------------------------
 SUBPROCESS_CASES = {('missing path', 'mcap'), ('corrupted', 'sqlite3'), ('NaN position', 'mcap')}
 
