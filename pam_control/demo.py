@@ -396,6 +396,9 @@ def _report(root: Path, runs: dict[str, RunResult], model: ArxModel, paper_model
         lines += [f'### {name}', '']
         if (folder / 'compare.png').exists():
             lines.append(f'![{name} compared]({_relative(folder / "compare.png", root)})')
+        if (folder / 'holding.png').exists():
+            lines.append(f'![{name} holding: reading and true angle]'
+                         f'({_relative(folder / "holding.png", root)})')
         for result in results:
             if result.scenario.name == name:
                 png = folder / result.law / 'run.png'

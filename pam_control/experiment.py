@@ -21,6 +21,8 @@ It writes, under ``DIR`` (default ``experiment_output``):
 * ``<scenario>/<law>/bag`` — the rosbag2 of the run (unless ``--no-bag``),
 * ``<scenario>/<law>/run.png`` — reference and angle, error, valve voltage, a1 a2 b1 b2 … over
   time (the paper's Figures 10–15), ``<scenario>/compare.png`` with ``--compare``,
+* ``<scenario>/holding.png`` for a scenario with reference steps: the error of the encoder's
+  reading and of the true angle over the last second of each step, one row per law,
 * ``metrics.json`` — per scenario and law: RMS and max error, overshoot, 2 % settling and
   steady-state error per step, control effort, recovery per disturbance, whether the MVC
   fallback was used, divergence (angles in degrees, the paper's unit; key names carry units);
@@ -49,7 +51,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from pam_control.metrics import TrackingMetrics, evaluate
-from pam_control.plots import RunSeries, plot_comparison, plot_run
+from pam_control.plots import RunSeries, plot_comparison, plot_holding, plot_run
 from pam_control.scenario import (LAWS, Scenario, ScenarioError, find_scenario,
                                   shipped_model_file)
 from pam_control.trajectory import TrajectoryConfig, make_trajectory
@@ -536,17 +538,19 @@ def _result(scenario: Scenario, law: str, logger: _Logger, bag: Path | None,
     reference = trajectory.position(t)
     parameters = np.array(logger.parameters[:n]) if logger.parameters else None
     load = np.array(logger.loads[:n]) if logger.loads else None
-    series = RunSeries(t, reference, angle, voltage, parameters, logger.parameter_names, load)
+    true_angle = np.array([logger.true_angles.get(stamp, math.nan)
+                           for stamp in logger.stamps[:n]])
+    truth_complete = bool(n) and bool(np.all(np.isfinite(true_angle)))
+    series = RunSeries(t, reference, angle, voltage, parameters, logger.parameter_names, load,
+                       true_angle if truth_complete else None)
     config = scenario.metrics
     if scenario.open_loop:
         # nothing tracks the reference: only a non-finite sample counts as divergence
         config = replace(config, divergence_threshold=10.0)
     metrics = evaluate(t, reference, angle, voltage, step_times=trajectory.step_times(),
                        disturbances=scenario.disturbance_events(), config=config)
-    true_angle = np.array([logger.true_angles.get(stamp, math.nan)
-                           for stamp in logger.stamps[:n]])
     true_metrics = None
-    if n and np.all(np.isfinite(true_angle)):     # ground truth for every sample
+    if truth_complete:     # ground truth for every sample
         true_metrics = evaluate(t, reference, true_angle, voltage,
                                 step_times=trajectory.step_times(),
                                 disturbances=scenario.disturbance_events(), config=config)
@@ -572,7 +576,12 @@ def run_title(result: RunResult) -> str:
 
 
 def write_results(results: Sequence[RunResult], output_dir: Path) -> Path:
-    """Write ``run.png`` per run, ``compare.png`` per multi-law scenario and ``metrics.json``."""
+    """
+    Write ``run.png`` per run, ``compare.png`` per multi-law scenario and ``metrics.json``.
+
+    A scenario with reference steps whose runs carry the true angle also gets ``holding.png``
+    (:func:`~pam_control.plots.plot_holding`).
+    """
     output_dir.mkdir(parents=True, exist_ok=True)
     by_scenario: dict[str, dict[str, RunResult]] = {}
     for result in results:
@@ -590,6 +599,12 @@ def write_results(results: Sequence[RunResult], output_dir: Path) -> Path:
             plot_comparison({law: r.series for law, r in runs.items()},
                             output_dir / name / 'compare.png', f'{name}: {", ".join(runs)}',
                             first.disturbance_events())
+        steps = make_trajectory(first.trajectory).step_times()
+        with_truth = {law: r.series for law, r in runs.items() if r.series.true_angle.size}
+        if steps and with_truth and first.duration > steps[-1]:
+            plot_holding(with_truth, output_dir / name / 'holding.png',
+                         f'{name}: holding, the encoder\'s reading and the true angle',
+                         steps)
     path = output_dir / 'metrics.json'
     path.write_text(json.dumps(document, indent=2, allow_nan=False))
     return path

@@ -11,7 +11,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - the backend is chosen first
 import numpy as np  # noqa: E402
 
-__all__ = ['RunSeries', 'plot_run', 'plot_comparison']
+__all__ = ['RunSeries', 'plot_run', 'plot_comparison', 'plot_holding']
 
 
 class RunSeries:
@@ -28,12 +28,16 @@ class RunSeries:
         Names of the columns of ``parameters`` (``a1, a2, b1, b2, ...``).
     load : numpy.ndarray
         External load torque per sample [N·m] (empty: not recorded).
+    true_angle : numpy.ndarray
+        The simulated joint's true angle per sample [rad] (``ground_truth/joint_states``;
+        empty: not recorded, e.g. on a real joint).
 
     """
 
     def __init__(self, time: np.ndarray, reference: np.ndarray, angle: np.ndarray,
                  voltage: np.ndarray, parameters: np.ndarray | None = None,
-                 parameter_names: Sequence[str] = (), load: np.ndarray | None = None) -> None:
+                 parameter_names: Sequence[str] = (), load: np.ndarray | None = None,
+                 true_angle: np.ndarray | None = None) -> None:
         self.time = np.asarray(time, dtype=float)
         self.reference = np.asarray(reference, dtype=float)
         self.angle = np.asarray(angle, dtype=float)
@@ -42,6 +46,8 @@ class RunSeries:
                            else np.asarray(parameters, dtype=float))
         self.parameter_names = list(parameter_names)
         self.load = np.zeros(0) if load is None else np.asarray(load, dtype=float)
+        self.true_angle = (np.zeros(0) if true_angle is None
+                           else np.asarray(true_angle, dtype=float))
 
 
 def _events(axis, events: Sequence[tuple[float, str]]) -> None:
@@ -116,3 +122,46 @@ def plot_comparison(runs: Mapping[str, RunSeries], path: Path | str, title: str,
     axes[2].set_ylim(-0.3, 10.3)
     axes[0].legend(loc='best', fontsize=8)
     return _finish(figure, axes, events, title, path)
+
+
+def plot_holding(runs: Mapping[str, RunSeries], path: Path | str, title: str,
+                 step_times: Sequence[float], window: float = 1.0) -> Path:
+    """
+    Error of the encoder's reading and of the true angle over the last ``window`` s of each step.
+
+    One row per law, one column per step (the window before the next step, or the end): the
+    reading moves in 0.1° counts plus noise, the true angle is what the joint did; the dotted
+    band is ± half a count, the scale ± 0.25° (a law that does not hold runs off it). Every
+    series needs its ``true_angle``.
+    """
+    path = Path(path)
+    first = next(iter(runs.values()))
+    ends = [*step_times[1:], first.time[-1] + (first.time[1] - first.time[0])]
+    figure, axes = plt.subplots(len(runs), len(ends), figsize=(2.6 * len(ends), 2.1 * len(runs)),
+                                sharey=True, squeeze=False)
+    for row, (label, series) in enumerate(runs.items()):
+        for column, end in enumerate(ends):
+            axis = axes[row][column]
+            inside = (series.time >= end - window) & (series.time < end)
+            t = series.time[inside]
+            axis.step(t, np.degrees(series.angle - series.reference)[inside], where='post',
+                      color='tab:blue', linewidth=0.8, label='reading')
+            axis.plot(t, np.degrees(series.true_angle - series.reference)[inside],
+                      color='tab:orange', linewidth=1.0, label='true angle')
+            for level in (-0.05, 0.05):
+                axis.axhline(level, color='grey', linewidth=0.7, linestyle=':')
+            axis.set_ylim(-0.25, 0.25)
+            axis.grid(True, alpha=0.3)
+            if row == 0:
+                axis.set_title(f'before {end:g} s', fontsize=9)
+            if column == 0:
+                axis.set_ylabel(f'{label}\nerror [deg]')
+            if row == len(runs) - 1:
+                axis.set_xlabel('time [s]')
+    axes[0][0].legend(loc='best', fontsize=7)
+    figure.suptitle(title, fontsize=10)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path

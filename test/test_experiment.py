@@ -172,7 +172,7 @@ def test_cli_compare_writes_metrics_and_plots(tmp_path):
         truth = summary['true_angle']       # the same figures on ground_truth/joint_states
         assert truth['steps'][0]['to_deg'] == pytest.approx(10.0)
         assert truth['rms_error_deg'] == pytest.approx(summary['rms_error_deg'], abs=0.1)
-    for name in ('pid/run.png', 'gpc/run.png', 'compare.png'):
+    for name in ('pid/run.png', 'gpc/run.png', 'compare.png', 'holding.png'):
         assert (tmp_path / 'out' / 'short_step' / name).stat().st_size > 10_000
     assert '| short_step | gpc |' in out.getvalue() and '| s.s. true [deg] |' in out.getvalue()
     # no --model: the simulated joint's shipped model, named, and recorded with the figures
