@@ -30,10 +30,10 @@ __all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
 
 Plant = Union[PamJointPlant, ArxPlant]
 PAM_PREFIX = 'pam.'
-#: s of wall time after which a lockstep run not yet started says, every as long, what it lacks.
-START_WAIT_REPORT = 5.0
 ARX_PREFIX = 'arx.'
 DISTURBANCE_PREFIX = 'disturbance.'
+#: s of wall time after which a lockstep run not yet started says, every as long, what it lacks.
+START_WAIT_REPORT = 5.0
 #: Disturbance schedule parameters given as arrays (DisturbanceSchedule.from_arrays), with types.
 DISTURBANCE_ARRAYS = {
     'load_times': (Parameter.Type.DOUBLE_ARRAY, 's', 'start time of each load event'),
