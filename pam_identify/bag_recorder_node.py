@@ -5,7 +5,6 @@ from __future__ import annotations
 import bisect
 import importlib
 import queue
-import signal
 import sqlite3
 import sys
 import threading
@@ -26,7 +25,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from pam_identify.bag_repair import flush_writer
 from pam_sim.parameters import spec
-from pam_sim.ros_common import Topics, declare_config, run_node, spin_single_threaded
+from pam_sim.ros_common import Topics, declare_config, run_node
 
 __all__ = ['BagRecorderNode', 'RecorderError', 'RecorderTiming', 'PublishTimeline',
            'DEFAULT_TOPICS', 'OPTIONAL_TOPICS', 'main']
@@ -369,6 +368,8 @@ class BagRecorderNode(Node):
             _message_class(type_name)  # refuse an unknown type before creating the bag
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
         self._recording: dict[str, Any] = {}
+        #: messages taken from the readers so far (what the drain after a signal watches)
+        self.taken = 0
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = BagWriterThread(self.bag_path, STORAGES[storage], self._typestore,
                                        flush_period, self._report_failure)
@@ -478,10 +479,12 @@ class BagRecorderNode(Node):
         """Make the callback that writes ``topic``'s messages (with message info if it can)."""
         if not self._with_info:
             def record(data: bytes) -> None:
+                self.taken += 1
                 self._writer.write(topic, self.get_clock().now().nanoseconds, data)
             return record
 
         def record_published(data: bytes, info: dict[str, Any]) -> None:
+            self.taken += 1
             source_ns = int(info.get('source_timestamp') or 0)
             if source_ns <= 0:                 # an rmw that does not say: when it is taken
                 self._writer.write(topic, self.get_clock().now().nanoseconds, data)
@@ -560,14 +563,16 @@ class BagRecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter."""
-    # rclpy's SIGINT handler shuts the context down (the bag closes, spin raises
-    # ExternalShutdownException) and then calls the previous handler: make that a no-op, so
-    # no KeyboardInterrupt can land in the middle of closing the bag.
-    signal.signal(signal.SIGINT, lambda *_: None)
+    """
+    Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter.
+
+    After the signal it goes on taking what its readers hold and DDS still delivers until
+    nothing has come for 1 s (at most 5 s), then closes the bag: stopped right after its
+    source, it has the run's last messages.
+    """
     # ValueError: a RecorderError, or a period outside its spec (declare_config)
     return run_node('bag_recorder', BagRecorderNode, args,
-                    startup_errors=(ValueError, OSError), spin=spin_single_threaded)
+                    startup_errors=(ValueError, OSError), drain=lambda node: node.taken)
 
 
 if __name__ == '__main__':

@@ -19,6 +19,7 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from typing import Any, Callable, Iterator
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -27,6 +28,7 @@ import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.task import Future
@@ -256,16 +258,34 @@ def _signals_held() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-def spin_single_threaded(node: Node) -> None:
-    """``rclpy.spin(node)``: the ``SingleThreadedExecutor`` until the context shuts down."""
+#: After a signal, a draining node spins on until its progress count has stood this long [s]...
+DRAIN_QUIET = 1.0
+#: ...or this long at most [s].
+DRAIN_LIMIT = 5.0
+
+
+def spin_then_drain(node: Node, stop: threading.Event, progress: Callable[[Node], int]) -> None:
+    """
+    Spin until ``stop`` is set (by SIGINT or SIGTERM), then take what is already on its way.
+
+    rclpy's own signal handler shuts the context down at once, and what the node's readers
+    hold or DDS still delivers is lost: a recorder stopped right after its source lost the
+    last messages of the run. Here the node spins on until ``progress(node)`` (messages
+    taken) has not changed for :data:`DRAIN_QUIET`, at most :data:`DRAIN_LIMIT`.
+    """
     with _signals_held():
-        if not node.context.ok():       # a signal came first: nothing to spin
-            return
         executor = _ShutdownSafeExecutor(context=node.context)
     try:
         executor.add_node(node)
-        while node.context.ok():
-            executor.spin_once()
+        while not stop.is_set() and node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+        last, since = progress(node), time.monotonic()
+        end = since + DRAIN_LIMIT
+        while node.context.ok() and time.monotonic() - since < DRAIN_QUIET \
+                and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+            if progress(node) != last:
+                last, since = progress(node), time.monotonic()
     finally:
         executor.shutdown()
 
@@ -356,7 +376,8 @@ def freeze_startup_objects() -> None:
 
 def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | None = None,
              startup_errors: tuple[type[BaseException], ...] = (ValueError,),
-             spin: Callable[[Node], None] = spin_events) -> int:
+             spin: Callable[[Node], None] = spin_events,
+             drain: Callable[[Node], int] | None = None) -> int:
     """
     Run one node as a console script: the ``main()`` shared by every pam_manipulator node.
 
@@ -377,6 +398,10 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
         What counts as bad input at start (``ParameterException`` is always included).
     spin : callable
         Spins the node until it is done (default :func:`spin_events`).
+    drain : callable, optional
+        The node's progress count (messages taken): given, SIGINT and SIGTERM do not shut the
+        context down but end the spin, and :func:`spin_then_drain` takes what is on its way
+        before the node is destroyed (``spin`` is then not used).
 
     Returns
     -------
@@ -396,8 +421,14 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
               f'{executable} --help)', file=sys.stderr)
         return 2
     prepare_ros_environment()
+    stop = threading.Event()
     try:
-        rclpy.init(args=args)
+        if drain is None:
+            rclpy.init(args=args)
+        else:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            for number in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(number, lambda *_: stop.set())
     except RCLError as error:
         print(f'{executable}: error: bad arguments: {_one_line(error)}', file=sys.stderr)
         return 2
@@ -414,7 +445,10 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
             return 2
         for line in undeclared_overrides(node):
             node.get_logger().warning(line)
-        spin(node)
+        if drain is None:
+            spin(node)
+        else:
+            spin_then_drain(node, stop, drain)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:

@@ -169,6 +169,44 @@ def test_subprocess_stops_cleanly_on_signal(sig, storage, tmp_path, isolated_ros
         [0.001 * k for k in range(count)]
 
 
+def test_a_signal_right_after_a_burst_loses_nothing(tmp_path, isolated_ros, wait_until):
+    """
+    SIGINT the moment every message is in the recorder's readers: all are written.
+
+    With rclpy's handler the context went down at once and what the readers held but the
+    executor had not yet taken was lost (5034 of these 10 000 written; the README's by-hand
+    recording lost the run's last 14 states in a CI run); the previous test gives the
+    executor 0.5 s before its signal.
+    """
+    import rclpy
+    from rclpy.qos import HistoryPolicy
+
+    bag = tmp_path / 'bag'
+    process = start_recorder(isolated_ros.env, bag, 'mcap', 'topics:=[valve_command]',
+                             'types:=[std_msgs/msg/Float64]', 'optional_topics:=[never_published]')
+    try:
+        source = rclpy.create_node('burst', context=isolated_ros.context)
+        keep_all = QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL,
+                              reliability=ReliabilityPolicy.RELIABLE)
+        commands = source.create_publisher(Float64, 'valve_command', keep_all)
+        isolated_ros.spin(source)
+        assert wait_until(lambda: commands.get_subscription_count() == 1, timeout=20.0)
+        count = 10_000       # more than the recorder's executor takes before the acks
+        for k in range(count):
+            commands.publish(Float64(data=float(k)))
+        assert commands.wait_for_all_acked(Duration(seconds=20.0))     # in its readers
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=30.0)
+    except BaseException:
+        if process.poll() is None:
+            process.kill()
+        print('recorder stderr:', process.communicate()[1])
+        raise
+    assert process.returncode == 0, stderr
+    recorded = [m.data for _, m in read_bag(bag)['/valve_command']]
+    assert recorded == [float(k) for k in range(count)], (len(recorded), stderr)
+
+
 def test_subprocess_signal_racing_the_wait_set_exits_0(tmp_path, ros_subprocess_env):
     # The shortest discovery period (and a topic never published) keeps the spin loop
     # rebuilding its wait set and calling the graph: SIGTERM/SIGINT then often shuts the
