@@ -368,8 +368,10 @@ class BagRecorderNode(Node):
             _message_class(type_name)  # refuse an unknown type before creating the bag
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
         self._recording: dict[str, Any] = {}
-        #: messages taken from the readers so far (what the drain after a signal watches)
+        #: messages taken from the readers so far, and the wall-clock time [ns] after which a
+        #: message is no longer recorded (a signal: see :meth:`taken_before`)
         self.taken = 0
+        self._stop_ns: int | None = None
         self.bag_path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = BagWriterThread(self.bag_path, STORAGES[storage], self._typestore,
                                        flush_period, self._report_failure)
@@ -414,6 +416,16 @@ class BagRecorderNode(Node):
     @staticmethod
     def _ignore(data: bytes) -> None:
         """Take a /clock message where no message info comes with it (not a Python executor)."""
+
+    def taken_before(self, stop_ns: int) -> int:
+        """
+        Stop recording messages sent after ``stop_ns`` (wall clock); return the count taken.
+
+        After a signal the recorder takes what was sent before it (drained by
+        ``run_node``), not a live source's newer messages, so a stop takes ~1 s, not 5.
+        """
+        self._stop_ns = stop_ns
+        return self.taken
 
     @property
     def closed(self) -> bool:
@@ -484,8 +496,10 @@ class BagRecorderNode(Node):
             return record
 
         def record_published(data: bytes, info: dict[str, Any]) -> None:
-            self.taken += 1
             source_ns = int(info.get('source_timestamp') or 0)
+            if self._stop_ns is not None and source_ns > self._stop_ns:
+                return                        # sent after the signal: not this recording's
+            self.taken += 1
             if source_ns <= 0:                 # an rmw that does not say: when it is taken
                 self._writer.write(topic, self.get_clock().now().nanoseconds, data)
             elif not self._sim_time:
@@ -566,13 +580,14 @@ def main(args: list[str] | None = None) -> int:
     """
     Run the recorder until SIGINT, SIGTERM or shutdown; exit 2 on a bad parameter.
 
-    After the signal it goes on taking what its readers hold and DDS still delivers until
-    nothing has come for 1 s (at most 5 s), then closes the bag: stopped right after its
-    source, it has the run's last messages.
+    After the signal it goes on taking what its readers hold and DDS still delivers, of what
+    was sent before the signal, until nothing has come for 1 s (at most 5 s), then closes the
+    bag: stopped right after its source, it has the run's last messages; stopped during a live
+    recording, it ends about 1 s later with what was sent up to the signal.
     """
     # ValueError: a RecorderError, or a period outside its spec (declare_config)
     return run_node('bag_recorder', BagRecorderNode, args,
-                    startup_errors=(ValueError, OSError), drain=lambda node: node.taken)
+                    startup_errors=(ValueError, OSError), drain=BagRecorderNode.taken_before)
 
 
 if __name__ == '__main__':

@@ -264,14 +264,16 @@ DRAIN_QUIET = 1.0
 DRAIN_LIMIT = 5.0
 
 
-def spin_then_drain(node: Node, stop: threading.Event, progress: Callable[[Node], int]) -> None:
+def spin_then_drain(node: Node, stop: threading.Event,
+                    progress: Callable[[Node, int], int]) -> None:
     """
     Spin until ``stop`` is set (by SIGINT or SIGTERM), then take what is already on its way.
 
     rclpy's own signal handler shuts the context down at once, and what the node's readers
     hold or DDS still delivers is lost: a recorder stopped right after its source lost the
-    last messages of the run. Here the node spins on until ``progress(node)`` (messages
-    taken) has not changed for :data:`DRAIN_QUIET`, at most :data:`DRAIN_LIMIT`.
+    last messages of the run. Here the node spins on until ``progress(node, stop_ns)`` (the
+    messages it took that were sent before ``stop_ns``, the wall-clock time of the signal)
+    has not changed for :data:`DRAIN_QUIET`, at most :data:`DRAIN_LIMIT`.
     """
     with _signals_held():
         executor = _ShutdownSafeExecutor(context=node.context)
@@ -279,13 +281,14 @@ def spin_then_drain(node: Node, stop: threading.Event, progress: Callable[[Node]
         executor.add_node(node)
         while not stop.is_set() and node.context.ok():
             executor.spin_once(timeout_sec=0.1)
-        last, since = progress(node), time.monotonic()
+        stop_ns = time.time_ns()
+        last, since = progress(node, stop_ns), time.monotonic()
         end = since + DRAIN_LIMIT
         while node.context.ok() and time.monotonic() - since < DRAIN_QUIET \
                 and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
-            if progress(node) != last:
-                last, since = progress(node), time.monotonic()
+            if progress(node, stop_ns) != last:
+                last, since = progress(node, stop_ns), time.monotonic()
     finally:
         executor.shutdown()
 
@@ -377,7 +380,7 @@ def freeze_startup_objects() -> None:
 def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | None = None,
              startup_errors: tuple[type[BaseException], ...] = (ValueError,),
              spin: Callable[[Node], None] = spin_events,
-             drain: Callable[[Node], int] | None = None) -> int:
+             drain: Callable[[Node, int], int] | None = None) -> int:
     """
     Run one node as a console script: the ``main()`` shared by every pam_manipulator node.
 
@@ -399,9 +402,10 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
     spin : callable
         Spins the node until it is done (default :func:`spin_events`).
     drain : callable, optional
-        The node's progress count (messages taken): given, SIGINT and SIGTERM do not shut the
-        context down but end the spin, and :func:`spin_then_drain` takes what is on its way
-        before the node is destroyed (``spin`` is then not used).
+        ``drain(node, stop_ns)``: the messages the node took that were sent before the signal
+        (wall clock [ns]). Given, SIGINT and SIGTERM do not shut the context down but end the
+        spin, and :func:`spin_then_drain` takes what is on its way before the node is
+        destroyed (``spin`` is then not used).
 
     Returns
     -------

@@ -207,6 +207,53 @@ def test_a_signal_right_after_a_burst_loses_nothing(tmp_path, isolated_ros, wait
     assert recorded == [float(k) for k in range(count)], (len(recorded), stderr)
 
 
+def test_a_signal_during_a_live_recording_ends_it_with_what_was_sent_before(
+        tmp_path, isolated_ros, wait_until):
+    """The drain takes what was sent up to the signal, not a live source's newer messages."""
+    import threading
+
+    import rclpy
+
+    bag = tmp_path / 'bag'
+    process = start_recorder(isolated_ros.env, bag, 'mcap', 'topics:=[valve_command]',
+                             'types:=[std_msgs/msg/Float64]', 'optional_topics:=[never_published]')
+    running = threading.Event()
+    sent = [0]
+    try:
+        source = rclpy.create_node('live', context=isolated_ros.context)
+        commands = source.create_publisher(Float64, 'valve_command', QOS)
+        isolated_ros.spin(source)
+        assert wait_until(lambda: commands.get_subscription_count() == 1, timeout=20.0)
+
+        def publish() -> None:
+            while running.is_set():
+                commands.publish(Float64(data=float(sent[0])))
+                sent[0] += 1
+                time.sleep(0.001)
+        running.set()
+        publisher = threading.Thread(target=publish)
+        publisher.start()
+        time.sleep(1.0)
+        before = sent[0]
+        process.send_signal(signal.SIGINT)
+        signalled = time.monotonic()
+        _, stderr = process.communicate(timeout=30.0)
+        stopped_after = time.monotonic() - signalled
+    except BaseException:
+        if process.poll() is None:
+            process.kill()
+        print('recorder stderr:', process.communicate()[1])
+        raise
+    finally:
+        running.clear()
+    publisher.join()
+    assert process.returncode == 0, stderr
+    recorded = [m.data for _, m in read_bag(bag)['/valve_command']]
+    assert recorded == [float(k) for k in range(len(recorded))]     # a whole prefix
+    assert before <= len(recorded) < sent[0], (before, len(recorded), sent[0])
+    assert stopped_after < 4.0, stopped_after     # ~1 s of quiet, not the 5 s limit
+
+
 def test_subprocess_signal_racing_the_wait_set_exits_0(tmp_path, ros_subprocess_env):
     # The shortest discovery period (and a topic never published) keeps the spin loop
     # rebuilding its wait set and calling the graph: SIGTERM/SIGINT then often shuts the
