@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any, Union
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -436,6 +437,15 @@ class JointSimNode(Node):
 
     def _on_tick(self) -> None:
         """Realtime: integrate the period that just ended, publish, choose the next voltage."""
+        try:
+            self._tick()
+        except RCLError:
+            if self.context.ok():
+                raise
+            # a signal shut the context down in the middle of the tick: the run is over (the
+            # executor would log the error as FATAL, and rcl that /rosout was gone)
+
+    def _tick(self) -> None:
         if self.finished:
             return
         self._step_plant()
@@ -548,7 +558,11 @@ class JointSimNode(Node):
     def destroy_node(self) -> None:
         """Log the counters (also after a signal shut the context down), then destroy."""
         if not self.finished:
-            self.get_logger().info('stopped: ' + self.counters_line())
+            line = 'stopped: ' + self.counters_line()
+            if self.context.ok():
+                self.get_logger().info(line)
+            else:       # a log call would also try /rosout, and rcl would print that it failed
+                print(f'[{self.get_name()}] {line}', file=sys.stderr, flush=True)
         super().destroy_node()
 
 

@@ -428,6 +428,11 @@ def run_node(executable: str, make_node: Callable[[], Node], args: list[str] | N
     stop = threading.Event()
     try:
         if drain is None:
+            if threading.current_thread() is threading.main_thread():
+                # rclpy's SIGINT handler shuts the context down, then calls the one before
+                # it: a no-op, so no KeyboardInterrupt lands in a callback (the executor
+                # logged it as FATAL, and rcl that /rosout was gone) or in the clean-up.
+                signal.signal(signal.SIGINT, lambda *_: None)
             rclpy.init(args=args)
         else:
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -333,6 +333,7 @@ def test_sigint_ends_with_the_counters_line(ros_subprocess_env):
         process.kill()
     assert process.returncode == 0, output
     assert 'stopped: steps=' in output and 'watchdog=' in output, output
+    assert 'rosout' not in output and 'Traceback' not in output, output
 
 
 def test_a_parameter_the_node_does_not_declare_is_named(ros_context):
