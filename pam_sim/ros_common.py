@@ -287,8 +287,9 @@ def spin_then_drain(node: Node, stop: threading.Event,
         while node.context.ok() and time.monotonic() - since < DRAIN_QUIET \
                 and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
-            if progress(node, stop_ns) != last:
-                last, since = progress(node, stop_ns), time.monotonic()
+            taken = progress(node, stop_ns)
+            if taken != last:
+                last, since = taken, time.monotonic()
     finally:
         executor.shutdown()
 
