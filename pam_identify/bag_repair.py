@@ -210,12 +210,15 @@ def _indexed_mcap(data: bytes, header_end: int) -> bytes | None:
     """
     out = bytearray(data[:header_end])
     definitions: dict[tuple[int, int], bytes] = {}      # (op, id) -> schema or channel record
+
+    def define(op: int, body: bytes) -> None:          # the first record of each id is kept
+        definitions.setdefault((op, struct.unpack_from('<H', body)[0]), _record(op, body))
     chunk_indexes = []
     for op, _, body in _records(data, header_end, len(data)):
         if op == _MCAP_MESSAGE_INDEX:
             continue
         if op in (_MCAP_SCHEMA, _MCAP_CHANNEL):
-            definitions.setdefault((op, struct.unpack_from('<H', body)[0]), _record(op, body))
+            define(op, body)
         elif op == _MCAP_MESSAGE:
             return None
         if op != _MCAP_CHUNK:
@@ -231,8 +234,7 @@ def _indexed_mcap(data: bytes, header_end: int) -> bytes | None:
                 channel, _, log_time = struct.unpack_from('<HIQ', inner_body)
                 entries.setdefault(channel, []).append((log_time, offset))
             elif inner_op in (_MCAP_SCHEMA, _MCAP_CHANNEL):
-                definitions.setdefault((inner_op, struct.unpack_from('<H', inner_body)[0]),
-                                       _record(inner_op, inner_body))
+                define(inner_op, inner_body)
         chunk_start = len(out)
         out += _record(op, body)
         index_offsets = {}
