@@ -10,7 +10,8 @@ Usage::
    another seed for validation.
 2. Offline identification with LS, the simple GA and the MGA (``pam_identify``, in process): the
    paper's ARX(2,2) (report and model file), and the integrator-constrained 3rd-order model
-   that the self-tuning GPC needs (DESIGN.md), least squares with its covariance.
+   that the self-tuning GPC needs (DESIGN.md), least squares with its covariance; and the
+   structure selection (``pam_identify structure``) of the integrator form beside it.
 3. The integrator model loaded into ``mrls_estimator`` and ``mvc_controller``.
 4. The paper's scenarios with each law through the whole loop (``pam_experiment``'s runner),
    plus the payload change on a fixed model to show what adaptation buys. ``mvc_literal`` (the
@@ -143,6 +144,8 @@ def demo(output: Path, *, quick: bool = False, scenarios: Sequence[str] | None =
                '--validate', str(validation_bag), '--quiet',
                '--out', str(output / 'model_gpc.yaml'),
                '--report-dir', str(output / 'identification_integrator')])
+    _identify(['structure', str(bag), '--integrator', '--validate', str(validation_bag),
+               '--top', '5', '--report-dir', str(output / 'structure')])
 
     # 3. models ----------------------------------------------------------------------------
     model = load_model(output / 'model_gpc.yaml')
@@ -270,6 +273,26 @@ def _identification_table(root: Path) -> list[str]:
     return lines
 
 
+def _structure_paragraph(root: Path, model: ArxModel) -> list[str]:
+    """Say what ``pam_identify structure`` chose and where the model used stands beside it."""
+    path = root / 'structure' / 'structure.json'
+    document = json.loads(path.read_text())
+    chosen = document['chosen']
+    used = next((entry for entry in document['structures']
+                 if (entry['na'], entry['nb'], entry['delay']) == (model.na, model.nb,
+                                                                   model.delay)), None)
+    text = (f'Structure selection (`pam_identify structure --integrator --validate`, least '
+            f'squares on {len(document["structures"])} structures, one-step prediction loss '
+            f'on the validation bag): na = {chosen["na"]}, nb = {chosen["nb"]}, '
+            f'd = {chosen["delay"]}, loss {chosen["validation_loss"]:.4g} rad²')
+    if used is not None:
+        text += (f'; the model used here (na = {model.na}, nb = {model.nb}, d = {model.delay}) '
+                 f'{used["validation_loss"]:.4g} rad²: GPC needs the response up to ≈ 1 Hz '
+                 'right, not the whitest residual')
+    return [text + f' ([structure.json]({_relative(path, root)})).', '',
+            *_figures(root, root / 'structure')]
+
+
 def _figures(root: Path, folder: Path) -> list[str]:
     return [f'![{p.stem}]({_relative(p, root)})' for p in sorted(folder.glob('*.png'))]
 
@@ -375,6 +398,7 @@ def _report(root: Path, runs: dict[str, RunResult], model: ArxModel, paper_model
                          + ', '.join(f'[{t.name}]({_relative(t, root)})' for t in tables) + '.')
     lines.append('')
     lines += _figures(root, root / 'identification')
+    lines += ['', *_structure_paragraph(root, model)]
     lines += ['', '## 3. Closed loop (paper §7, Figures 10–15)', '',
               'Every run: `joint_sim` (lockstep), `mrls_estimator`, `mvc_controller`, '
               '`trajectory_generator` and `bag_recorder` as nodes of one process on one '

@@ -9,6 +9,7 @@ Usage::
                  [--validate BAG2] [--out MODEL.yaml] [--report-dir DIR]
     pam_identify reindex BAG [BAG ...]     # rebuild metadata.yaml of a bag whose recorder died,
                                            # once it has exited (files are repaired in place)
+    pam_identify structure BAG [--validate BAG2] [--integrator]   # choose na, nb, d first
 
 Examples::
 
@@ -52,7 +53,7 @@ from pam_identify.objective import MAX_DELAY, IdentificationError
 from pam_sim.cli_parser import EXIT_BAD_INPUT, OneLineParser
 from pam_sim.parameters import ConfigError
 
-__all__ = ['identify_bag', 'build_parser', 'main', 'METHODS']
+__all__ = ['identify_bag', 'build_parser', 'add_data_arguments', 'main', 'METHODS']
 
 PROG = 'pam_identify'
 METHODS = ('ls', 'ga', 'mga')
@@ -317,7 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
             'Progress per generation goes to stderr; the summary to stdout.\n'
             'exit codes: 0 success, 2 bad input (one line on stderr, nothing written),\n'
             '  1 an output could not be written.\n'
-            'A bag whose recorder was killed (no metadata.yaml): pam_identify reindex BAG.'))
+            'A bag whose recorder was killed (no metadata.yaml): pam_identify reindex BAG.\n'
+            'Orders and delay not known: pam_identify structure BAG (--help: how it chooses).'))
     parser.add_argument('bag', type=Path, metavar='BAG',
                         help='rosbag2 directory (mcap or sqlite3) or a single .mcap/.db3 file')
     parser.add_argument('--method', choices=(*METHODS, 'all'), default='mga',
@@ -343,25 +345,12 @@ def build_parser() -> argparse.ArgumentParser:
                              'it (default: auto)')
     parser.add_argument('--seed', type=int, default=0,
                         help='random seed of the GA/MGA (default: %(default)s)')
-    parser.add_argument('--input-topic', default='valve_command',
-                        help='std_msgs/Float64 valve voltage topic [V] (default: %(default)s; '
-                             'valve_applied is what the simulator actually held)')
-    parser.add_argument('--output-topic', default='joint_states',
-                        help='sensor_msgs/JointState topic (default: %(default)s)')
-    parser.add_argument('--joint', default='pam_joint',
-                        help='joint name in JointState.name (default: %(default)s)')
     parser.add_argument('--validate', type=Path, metavar='BAG2',
                         help='second bag: report the fit %% of every model on it')
     parser.add_argument('--out', type=Path, metavar='MODEL.yaml',
                         help='write the model as a ROS 2 parameter file')
     parser.add_argument('--report-dir', type=Path, metavar='DIR',
                         help='write identification.json, the table and the PNG figures here')
-    parser.add_argument('--input-offset', type=float, default=5.0, metavar='V',
-                        help='voltage removed from the input [V] (default: %(default)s, the '
-                             "valve's closed centre)")
-    parser.add_argument('--max-jitter', type=float, default=0.5, metavar='FRACTION',
-                        help='largest deviation of a sample period from the median, as a '
-                             'fraction of it (default: %(default)s)')
     parser.add_argument('--generations', type=_positive_int, metavar='N',
                         help='GA/MGA: hard cap on generations (default: 1000; the search stops '
                              'earlier after Lt = 50 generations without improvement)')
@@ -377,7 +366,25 @@ def build_parser() -> argparse.ArgumentParser:
                              'runs, the JSON reports it separately under "refinement")')
     parser.add_argument('--quiet', action='store_true',
                         help='no progress on stderr')
+    add_data_arguments(parser)
     return parser
+
+
+def add_data_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options that say where in the bag ``u`` and ``y`` are (every subcommand's)."""
+    parser.add_argument('--input-topic', default='valve_command',
+                        help='std_msgs/Float64 valve voltage topic [V] (default: %(default)s; '
+                             'valve_applied is what the simulator actually held)')
+    parser.add_argument('--output-topic', default='joint_states',
+                        help='sensor_msgs/JointState topic (default: %(default)s)')
+    parser.add_argument('--joint', default='pam_joint',
+                        help='joint name in JointState.name (default: %(default)s)')
+    parser.add_argument('--input-offset', type=float, default=5.0, metavar='V',
+                        help='voltage removed from the input [V] (default: %(default)s, the '
+                             "valve's closed centre)")
+    parser.add_argument('--max-jitter', type=float, default=0.5, metavar='FRACTION',
+                        help='largest deviation of a sample period from the median, as a '
+                             'fraction of it (default: %(default)s)')
 
 
 def build_reindex_parser() -> argparse.ArgumentParser:
@@ -417,6 +424,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ['reindex']:
         return reindex_main(argv[1:])
+    if argv[:1] == ['structure']:
+        from pam_identify.structure_cli import structure_main
+
+        return structure_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return identify_bag(**vars(args))

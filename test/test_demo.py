@@ -28,6 +28,10 @@ def test_quick_demo_tells_the_whole_story(tmp_path):
     assert not paper_model.integrator and (paper_model.na, paper_model.nb) == (2, 2)
     identification = json.loads((out / 'identification' / 'identification.json').read_text())
     assert set(identification['methods']) == {'ls', 'ga', 'mga'}
+    # the structure selection of the integrator form, its choice said in the report
+    structure = json.loads((out / 'structure' / 'structure.json').read_text())
+    assert structure['criterion'] == 'validation' and structure['grid']['integrator']
+    assert len(structure['structures']) == 4 * 4 * 8
     # closed loop with the identified model: figures and metrics for each law
     metrics = json.loads((out / 'experiments' / 'metrics.json').read_text())
     for name in ('hold_load_step', 'sine'):
@@ -43,6 +47,9 @@ def test_quick_demo_tells_the_whole_story(tmp_path):
                     '## 4. Targets', '## 5. Figures'):
         assert heading in text
     assert '| mga |' in text and '| sine | gpc |' in text
+    chosen = structure['chosen']
+    assert (f'na = {chosen["na"]}, nb = {chosen["nb"]}, d = {chosen["delay"]}' in text
+            and '![structure](structure/structure.png)' in text)
     for line in text.splitlines():
         if line.startswith('!['):
             assert (out / line.split('](')[1].rstrip(')')).exists(), line
