@@ -22,6 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from pam_control.estimator_node import (DEFAULT_INITIAL_MODEL, MAX_ABS_POSITION,
@@ -140,6 +141,7 @@ class MvcControllerNode(Node):
         self._commands = 0                   # valve_command messages published so far
         self._holding = True                 # the last command was the 5 V hold
         self._holding_reason = 'no reference yet'   # why, for /diagnostics
+        self._held = False                   # the valve held at 5 V on request (~/hold)
         self._fallback_samples = 0           # samples on MVC's fallback law so far
         self._reported = (0, 0)              # (commands, fallback samples) at the last report
         self._last_sample_time: float | None = None   # joint_states time of it [s]
@@ -196,6 +198,7 @@ class MvcControllerNode(Node):
             Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS),
             self._diagnostic_names)
         self._command = SerializedTemplate.float64()
+        self.create_service(SetBool, '~/hold', self._on_hold)
 
     # -- laws and parameters -------------------------------------------------------------------
     @staticmethod
@@ -254,6 +257,24 @@ class MvcControllerNode(Node):
         self._diagnostics_decimation = values.get('diagnostics_decimation',
                                                   self._diagnostics_decimation)
         return SetParametersResult(successful=True)
+
+    def _on_hold(self, request: SetBool.Request, response: SetBool.Response
+                 ) -> SetBool.Response:
+        """``~/hold``: true holds the valve at 5 V until false resumes the law from rest."""
+        response.success = True
+        if request.data == self._held:
+            response.message = 'already ' + ('holding the valve at 5 V' if self._held
+                                             else f'running {self._law_name}')
+            return response
+        self._held = request.data
+        if self._held:
+            response.message = 'holding the valve at 5 V on request until ~/hold false'
+            self.get_logger().warning(response.message)
+        else:
+            self._law.reset()            # bumpless: the law starts from the 5 V it held
+            response.message = f'{self._law_name} resumed from 5 V'
+            self.get_logger().info(response.message)
+        return response
 
     # -- inputs --------------------------------------------------------------------------------
     def _say_once(self, key: str, text: str, info: bool = False) -> None:
@@ -371,7 +392,9 @@ class MvcControllerNode(Node):
         model = self._model(now)
         reference = self._reference_vector(sample.time)
         voltage, holding, computed = VALVE_CENTRE, True, False
-        if reference is None:
+        if self._held:
+            self._holding_reason = 'held on request (~/hold)'
+        elif reference is None:
             self._holding_reason = 'no reference yet'
             self._say_once('holding-reference', 'no reference yet: holding the valve at 5 V')
         else:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import datetime
 import functools
 import math
 import sys
@@ -25,11 +26,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+from std_srvs.srv import Trigger
 
 from pam_control.law_common import VALVE_MAX, VALVE_MIN
 from pam_control.mrls import MrlsConfig, MrlsEstimator
 from pam_identify.arx import ArxModel, ModelError
-from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters
+from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters, save_model
 from pam_sim.cdr import JointStateData, JointStateReader, SerializedTemplate, read_float64
 from pam_sim.diagnostics import NodeStatus
 from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
@@ -315,6 +317,11 @@ MAX_STAMP_GAP = 1.5
 RATE_MISMATCH_SAMPLES = 10
 
 
+def _coefficients(names: Sequence[str], values: Sequence[float]) -> str:
+    """Format ``a1=-1.6, a2=0.68, ...`` for a log line."""
+    return ', '.join(f'{name}={value:.6g}' for name, value in zip(names, values))
+
+
 @functools.lru_cache(maxsize=8)
 def _diagnostic_fields(kind: type) -> tuple[str, ...]:
     return tuple(item.name for item in dataclasses.fields(kind))
@@ -360,6 +367,10 @@ class MrlsEstimatorNode(Node):
                 description='publish mrls_diagnostics with every n-th arx_params only (1: with '
                             'each) [samples]',
                 integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)])).value
+        self._save_file = self.declare_parameter('save_model_file', '', ParameterDescriptor(
+            description='model file that the ~/save_model service writes the current estimate '
+                        'to (a params file like pam_identify --out writes; empty: the service '
+                        'refuses)')).value
         self._config = declare_config(self, MrlsConfig())
         model = declare_model(self)
         if model is None:
@@ -398,6 +409,8 @@ class MrlsEstimatorNode(Node):
             Float64MultiArray, Topics.ARX_PARAMS, RELIABLE_QOS), self._parameter_names)
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
             Float64MultiArray, Topics.ESTIMATOR_DIAGNOSTICS, RELIABLE_QOS))
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/save_model', self._on_save_model)
 
     @property
     def estimator(self) -> MrlsEstimator:
@@ -426,7 +439,49 @@ class MrlsEstimatorNode(Node):
         for parameter in parameters:     # its range is checked by the descriptor, before this
             if parameter.name == 'diagnostics_decimation':
                 self._diagnostics_decimation = parameter.value
+            elif parameter.name == 'save_model_file':
+                self._save_file = parameter.value
         return result
+
+    # -- services ------------------------------------------------------------------------------
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        """``~/reset``: the estimate, its covariance and forgetting back to the model file's."""
+        self._estimator.restart_estimate()
+        response.success = True
+        response.message = ('estimate restarted from the initial model '
+                            f'({_coefficients(self._parameter_names, self._estimator.theta)}); '
+                            'counters and regressor history kept')
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_save_model(self, _request: Trigger.Request, response: Trigger.Response
+                       ) -> Trigger.Response:
+        """``~/save_model``: write the current estimate and ``σ² C`` to ``save_model_file``."""
+        path = self._save_file
+        response.success = False
+        if not path:
+            response.message = ('save_model_file is empty: set it first (ros2 param set '
+                                f'{self.get_fully_qualified_name()} save_model_file '
+                                '/path/model.yaml)')
+            return response
+        model = self._estimator.model
+        updates = self._estimator.diagnostics.updates
+        stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
+        try:
+            save_model(path, model, comment=(
+                f'ARX model estimated online by {self.get_fully_qualified_name()} (MRLS, '
+                f'forgetting {self._config.forgetting}) after {updates} updates, {stamp}\n'
+                'load with: --ros-args --params-file <this file>'))
+        except (OSError, ValueError) as err:     # ValueError: a path rclpy accepts, the OS not
+            response.message = f'could not write {path}: {err}'
+            self.get_logger().warning(response.message)
+            return response
+        response.success = True
+        response.message = (f'estimate after {updates} updates written to {path} '
+                            f'({_coefficients(self._parameter_names, self._estimator.theta)})')
+        self.get_logger().info(response.message)
+        return response
 
     def _check_rate(self, interval: float) -> None:
         """Warn when samples keep coming at another period than the model's ``sample_time``."""

@@ -236,13 +236,8 @@ class MrlsEstimator:
         return 0.5 * (covariance + covariance.T)
 
     def reset(self) -> None:
-        """Back to the initial model and covariance, with empty regressor history."""
-        self._theta = self._theta0.copy()
-        self._covariance = self._covariance0.copy()
-        self._phi_f = self.config.phi0
-        self._lambda = self.config.lambda0
-        self._nu = self.config.nu0
-        self._good = (self._theta, self._covariance, self._phi_f, self._lambda, self._nu)
+        """Back to the initial model and covariance, with empty regressor history and counters."""
+        self.restart_estimate()
         # regressor: [-y or -Δy lags (na)] + [u lags (nb + delay)]; newest first.
         self._y_lags = [math.nan] * self._na
         self._u_lags = [math.nan] * (self._nb + self._delay)
@@ -255,6 +250,20 @@ class MrlsEstimator:
         self._resets = 0
         self._outlier_skips = 0
         self._implausible_skips = 0
+
+    def restart_estimate(self) -> None:
+        """
+        Back to the initial model and covariance, and φ0, λ0, ν0 of the forgetting (eqs. 17-20).
+
+        The regressor history and the counters are kept: the next sample updates from the
+        initial model at once (``mrls_estimator``'s ``~/reset`` service).
+        """
+        self._theta = self._theta0.copy()
+        self._covariance = self._covariance0.copy()
+        self._phi_f = self.config.phi0
+        self._lambda = self.config.lambda0
+        self._nu = self.config.nu0
+        self._good = (self._theta, self._covariance, self._phi_f, self._lambda, self._nu)
         self._model_cache: ArxModel | None = None
 
     def reconfigured(self, config: MrlsConfig) -> MrlsEstimator:

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
+import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -110,11 +112,25 @@ def _integrator(value: Any) -> bool:
 
 
 def save_model(path: Path | str, model: ArxModel, comment: str = '') -> None:
-    """Write ``model`` as a ROS 2 parameter file (``/**: ros__parameters: model: ...``)."""
+    """
+    Write ``model`` as a ROS 2 parameter file (``/**: ros__parameters: model: ...``).
+
+    Written to a temporary file beside ``path`` and renamed over it: a reader never sees half
+    a file, and a failed write leaves the former file as it was.
+    """
     document = {'/**': {'ros__parameters': {MODEL_PARAMETER_PREFIX: model_to_parameters(model)}}}
     text = yaml.safe_dump(document, sort_keys=False, default_flow_style=None)
     header = ''.join(f'# {line}\n' for line in comment.splitlines())
-    Path(path).write_text(header + text)
+    target = Path(path)
+    handle, temporary = tempfile.mkstemp(prefix=f'.{target.name}.', dir=target.parent)
+    try:
+        os.fchmod(handle, 0o644)      # mkstemp's 0600 would hide the model from other users
+        with os.fdopen(handle, 'w') as stream:
+            stream.write(header + text)
+        os.replace(temporary, target)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
 
 
 def load_model(path: Path | str) -> ArxModel:

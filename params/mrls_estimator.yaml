@@ -9,6 +9,7 @@
   ros__parameters:
     joint_name: pam_joint          # JointState.name entry to estimate (read only)
     diagnostics_decimation: 1      # mrls_diagnostics with every n-th arx_params (1: each)
+    save_model_file: ''            # where ~/save_model writes the estimate ('': it refuses)
     # adaptive: Kulhavy's directional forgetting (eqs. 13-20); fixed: exponential forgetting
     # with forgetting_factor (the paper's 0.97 / 0.99 runs); none: plain RLS (eqs. 11-12).
     forgetting: adaptive

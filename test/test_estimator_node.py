@@ -395,7 +395,7 @@ def same_value(documented: str, value: Any) -> bool:
     if isinstance(value, (int, float)):
         return float(documented) == pytest.approx(value, rel=1e-5)
     if isinstance(value, str):
-        return documented == value
+        return documented == value or (value == '' and documented == "''")
     items = [v for v in documented.strip('[]').split(',') if v.strip()]
     return len(items) == len(value) and all(same_value(v, w) for v, w in zip(items, value))
 

@@ -92,3 +92,17 @@ def test_unreadable_model_file_is_one_line(tmp_path, content: bytes, fragment: s
         load_model(path)
     assert fragment in str(caught.value) and str(path) in str(caught.value)
     assert '\n' not in str(caught.value)
+
+
+def test_save_replaces_the_file_whole_and_leaves_nothing_on_failure(tmp_path) -> None:
+    """The file is written beside the target and renamed: readable by others, never half."""
+    target = tmp_path / 'model.yaml'
+    save_model(target, ArxModel(a=(-1.5, 0.6), b=(0.02, 0.01)))
+    save_model(target, ArxModel(a=(-1.6, 0.68), b=(0.04, 0.03)), comment='second')
+    assert load_model(target).a == (-1.6, 0.68)
+    assert target.read_text().startswith('# second\n')
+    assert target.stat().st_mode & 0o777 == 0o644
+    assert [p.name for p in tmp_path.iterdir()] == ['model.yaml']      # no temporary left
+    with pytest.raises(OSError):
+        save_model(tmp_path / 'missing' / 'model.yaml', ArxModel(a=(-0.5,), b=(0.1,)))
+    assert [p.name for p in tmp_path.iterdir()] == ['model.yaml']

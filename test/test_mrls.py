@@ -417,3 +417,27 @@ def test_reconfigured_goes_on_where_the_estimator_was() -> None:
     np.testing.assert_array_equal(with_offset.theta[:4], original.theta)
     assert with_offset.theta[4] == 0.0
     assert with_offset.diagnostics.updates == original.diagnostics.updates
+
+
+def test_restart_estimate_returns_to_the_initial_model_and_keeps_the_counters() -> None:
+    """After a plant change, a restart goes back to the start model and re-converges at once."""
+    rng = np.random.default_rng(8)
+    u = prbs(1200, rng)
+    y = simulate(lambda k: TRUE_A, lambda k: TRUE_B, u, 0.01, rng)
+    initial = start_model()
+    config = MrlsConfig(dead_zone=0.0, max_prediction_error=10.0)   # the start model is far off
+    estimator = MrlsEstimator(initial, config)
+    feed(estimator, u[:600], y[:600])
+    start_covariance = MrlsEstimator(initial, config).covariance
+    updates = estimator.diagnostics.updates
+    assert np.max(np.abs(estimator.theta - np.array(TRUE_A + TRUE_B))) < 0.05
+    estimator.restart_estimate()
+    np.testing.assert_array_equal(estimator.theta, initial.parameter_vector())
+    np.testing.assert_array_equal(estimator.covariance, start_covariance)
+    assert estimator.diagnostics.forgetting == estimator.config.phi0
+    assert estimator.diagnostics.updates == updates           # the counters only grow
+    # the regressor history is kept: the very next sample updates, from the initial model
+    assert estimator.update(float(y[600]), float(u[599]) + 5.0)
+    assert estimator.diagnostics.updates == updates + 1
+    feed(estimator, u[600:], y[600:])
+    assert np.max(np.abs(estimator.theta - np.array(TRUE_A + TRUE_B))) < 0.05
