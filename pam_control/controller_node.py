@@ -34,7 +34,7 @@ from pam_identify.arx import ArxModel, ModelError
 from pam_sim.cdr import (JointStateReader, JointTrajectoryData, JointTrajectoryReader,
                          LabelledArrayReader, SerializedTemplate)
 from pam_sim.diagnostics import NodeStatus
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+from pam_sim.ros_common import (PUBLISHER_QOS, RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
                                 quiet_after_shutdown, refuse_invalid, run_node)
 
 __all__ = ['MvcControllerNode', 'ReferencePreview', 'main']
@@ -193,9 +193,9 @@ class MvcControllerNode(Node):
                                  RELIABLE_QOS, raw=True)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS, raw=True)
-        self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
+        self._command_pub = self.create_publisher(Float64, Topics.VALVE_COMMAND, PUBLISHER_QOS)
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
-            Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, RELIABLE_QOS),
+            Float64MultiArray, Topics.CONTROLLER_DIAGNOSTICS, PUBLISHER_QOS),
             self._diagnostic_names)
         self._command = SerializedTemplate.float64()
         self.create_service(SetBool, '~/hold', self._on_hold)

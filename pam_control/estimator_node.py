@@ -34,7 +34,7 @@ from pam_identify.arx import ArxModel, ModelError
 from pam_identify.model_file import MODEL_PARAMETER_PREFIX, model_from_parameters, save_model
 from pam_sim.cdr import JointStateData, JointStateReader, SerializedTemplate, read_float64
 from pam_sim.diagnostics import NodeStatus
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+from pam_sim.ros_common import (PUBLISHER_QOS, RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
                                 quiet_after_shutdown, refuse_invalid, run_node)
 
 __all__ = ['MrlsEstimatorNode', 'DEFAULT_INITIAL_MODEL', 'declare_model', 'labelled_array',
@@ -406,9 +406,9 @@ class MrlsEstimatorNode(Node):
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,
                                  SENSOR_QOS, raw=True)
         self._params_pub = LabelledPublisher(self.create_publisher(
-            Float64MultiArray, Topics.ARX_PARAMS, RELIABLE_QOS), self._parameter_names)
+            Float64MultiArray, Topics.ARX_PARAMS, PUBLISHER_QOS), self._parameter_names)
         self._diagnostics_pub = LabelledPublisher(self.create_publisher(
-            Float64MultiArray, Topics.ESTIMATOR_DIAGNOSTICS, RELIABLE_QOS))
+            Float64MultiArray, Topics.ESTIMATOR_DIAGNOSTICS, PUBLISHER_QOS))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/save_model', self._on_save_model)
 

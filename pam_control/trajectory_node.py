@@ -22,7 +22,7 @@ from pam_control.trajectory import (PrbsExcitation, TrajectoryConfig, Trajectory
 from pam_sim.cdr import SerializedTemplate
 from pam_sim.diagnostics import NodeStatus
 from pam_sim.parameters import ConfigError, spec
-from pam_sim.ros_common import (RELIABLE_QOS, SENSOR_QOS, Topics, declare_config,
+from pam_sim.ros_common import (PUBLISHER_QOS, SENSOR_QOS, Topics, declare_config,
                                 quiet_after_shutdown, run_node)
 
 __all__ = ['GeneratorConfig', 'TrajectoryGeneratorNode', 'main']
@@ -77,9 +77,9 @@ class TrajectoryGeneratorNode(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.reference_publisher = self.create_publisher(
-            JointState, Topics.REFERENCE, RELIABLE_QOS)
+            JointState, Topics.REFERENCE, PUBLISHER_QOS)
         self.preview_publisher = self.create_publisher(
-            JointTrajectory, Topics.REFERENCE_PREVIEW, RELIABLE_QOS)
+            JointTrajectory, Topics.REFERENCE_PREVIEW, PUBLISHER_QOS)
         self.valve_publisher = None
         self._joint: JointStateFilter | None = None
         # Both messages are serialised once and published as bytes with their stamp and values
@@ -143,7 +143,7 @@ class TrajectoryGeneratorNode(Node):
         # and joint_states at 100 Hz is not worth deserialising otherwise.
         if self._shape.mode != 'prbs' or self.valve_publisher is not None:
             return
-        self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, RELIABLE_QOS)
+        self.valve_publisher = self.create_publisher(Float64, Topics.VALVE_COMMAND, PUBLISHER_QOS)
         self._command = SerializedTemplate.float64()
         self._joint = JointStateFilter(self.generator.joint_name)
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state,

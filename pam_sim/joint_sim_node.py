@@ -24,7 +24,7 @@ from pam_sim.diagnostics import NodeStatus
 from pam_sim.disturbances import DisturbanceSchedule
 from pam_sim.parameters import ConfigError, spec, validate
 from pam_sim.plant import Measurement, PamJointParams, PamJointPlant
-from pam_sim.ros_common import (RELIABLE_QOS, Topics, declare_array, declare_config,
+from pam_sim.ros_common import (PUBLISHER_QOS, RELIABLE_QOS, Topics, declare_array, declare_config,
                                 quiet_after_shutdown, refuse_invalid, run_node, spin_events)
 
 __all__ = ['JointSimSettings', 'JointSimNode', 'DISTURBANCE_ARRAYS', 'main']
@@ -202,15 +202,15 @@ class JointSimNode(Node):
         self._timer = None
         self._last_tick = 0.0
 
-        self._state_pub = self.create_publisher(JointState, Topics.JOINT_STATES, RELIABLE_QOS)
-        self._applied_pub = self.create_publisher(Float64, Topics.VALVE_APPLIED, RELIABLE_QOS)
+        self._state_pub = self.create_publisher(JointState, Topics.JOINT_STATES, PUBLISHER_QOS)
+        self._applied_pub = self.create_publisher(Float64, Topics.VALVE_APPLIED, PUBLISHER_QOS)
         self._agonist_pub = self.create_publisher(
-            FluidPressure, Topics.PRESSURE_AGONIST, RELIABLE_QOS)
+            FluidPressure, Topics.PRESSURE_AGONIST, PUBLISHER_QOS)
         self._antagonist_pub = self.create_publisher(
-            FluidPressure, Topics.PRESSURE_ANTAGONIST, RELIABLE_QOS)
-        self._load_pub = self.create_publisher(Float64, Topics.LOAD_TORQUE, RELIABLE_QOS)
-        self._truth_pub = self.create_publisher(JointState, Topics.GROUND_TRUTH, RELIABLE_QOS)
-        self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, RELIABLE_QOS) \
+            FluidPressure, Topics.PRESSURE_ANTAGONIST, PUBLISHER_QOS)
+        self._load_pub = self.create_publisher(Float64, Topics.LOAD_TORQUE, PUBLISHER_QOS)
+        self._truth_pub = self.create_publisher(JointState, Topics.GROUND_TRUTH, PUBLISHER_QOS)
+        self._clock_pub = self.create_publisher(ClockMsg, Topics.CLOCK, PUBLISHER_QOS) \
             if self._publish_clock else None
         self._recorded_publishers = [self._applied_pub, self._agonist_pub,
                                      self._antagonist_pub, self._load_pub,

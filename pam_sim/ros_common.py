@@ -39,9 +39,9 @@ from rclpy.utilities import remove_ros_args
 from pam_sim.diagnostics import start_diagnostics
 from pam_sim.parameters import check_value, near_miss
 
-__all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'declare_array',
-           'declare_config', 'quiet_after_shutdown', 'range_text', 'refuse_invalid', 'run_node',
-           'spin_events', 'Topics', 'undeclared_overrides']
+__all__ = ['prepare_ros_environment', 'SENSOR_QOS', 'RELIABLE_QOS', 'PUBLISHER_QOS',
+           'declare_array', 'declare_config', 'quiet_after_shutdown', 'range_text',
+           'refuse_invalid', 'run_node', 'spin_events', 'Topics', 'undeclared_overrides']
 
 
 class Topics:
@@ -66,6 +66,13 @@ class Topics:
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST)
+# Every topic's publisher: reliable, keeping its last 1000 samples (10 s at 100 Hz) for a
+# reliable reader that fell behind. A recorder whose process got no CPU for seconds (swap, an
+# overloaded computer, SIGSTOP) asks for them once it runs again and loses none; with depth 10
+# it lost all but the last 10 (207 of 300 samples over 3 s). KEEP_LAST never blocks the
+# publisher, and best-effort readers (the loop's joint_states) never ask for old samples.
+PUBLISHER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                           history=HistoryPolicy.KEEP_LAST)
 
 
 def prepare_ros_environment(isolate_domain: bool = False) -> None:

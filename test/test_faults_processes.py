@@ -118,6 +118,48 @@ def test_recorder_signal_keeps_every_message(sig: int, storage: str, tmp_path: P
           f'in flight and not recorded: {len(in_flight)}')
 
 
+def test_a_recorder_without_cpu_for_seconds_loses_nothing(tmp_path: Path) -> None:
+    """
+    A recorder process stopped (SIGSTOP) for 3 s while joint_sim publishes at 100 Hz.
+
+    Its process gets no CPU at all (swap, an overloaded computer, a debugger), so its DDS
+    readers acknowledge nothing; joint_sim's publishers keep their last 1000 samples for it
+    (``PUBLISHER_QOS``), and once it runs again it asks for them: the bag has every sample
+    from the first it matched to the last, in order. (The repair needs the publisher: one that
+    ends within a second or two of the resumption, before Fast DDS's next heartbeat, takes the
+    rest with it.)
+    """
+    require_scripts('bag_recorder', 'joint_sim')
+    bag = tmp_path / 'bag'
+    with ProcessHarness(tmp_path) as harness:
+        recorder = harness.start('bag_recorder', params={
+            'output': str(bag), 'topics': ['joint_states', 'valve_applied'],
+            'types': ['sensor_msgs/msg/JointState', 'std_msgs/msg/Float64']})
+        assert recorder.wait_for_output(r'recording \d+ topic', START_TIMEOUT), \
+            harness.outputs()
+        # stamps on simulated time (k Ts) name each sample; 5 s go on after the stop, so the
+        # publishers are there to repair the gap
+        simulator = harness.start('joint_sim', params={'mode': 'realtime', 'duration': 10.0,
+                                                       'use_sim_time': True})
+        assert simulator.wait_for_output(r'realtime', START_TIMEOUT), harness.outputs()
+        time.sleep(2.0)
+        recorder.send(signal.SIGSTOP)
+        time.sleep(3.0)
+        recorder.send(signal.SIGCONT)
+        assert simulator.popen.wait(timeout=30.0) == 0, harness.outputs()
+        time.sleep(1.0)
+        assert recorder.stop(signal.SIGINT, timeout=15.0) == 0, harness.outputs()
+    steps = int(simulator.wait_for_output(r'steps=(\d+)', 1.0).group(1))
+    recorded = read_bag(bag)
+    for topic in ('/joint_states', '/ground_truth/joint_states'):
+        index = np.round(np.array([stamp_seconds(m) for _, m in recorded[topic]]) / SAMPLE_TIME)
+        assert index[0] < 150 and index[-1] == steps, (topic, index[0], index[-1], steps)
+        missing = sorted(set(range(int(index[0]), steps + 1)) - set(index.astype(int)))
+        assert not missing and np.all(np.diff(index) == 1), (topic, missing[:10], len(missing))
+    print(f'recorder stopped 3 s of {steps} steps: ' +
+          ', '.join(f'{t} {len(m)}' for t, m in recorded.items()))
+
+
 # -- the loop as four processes ----------------------------------------------------------------
 
 DELIVERY_MARGIN = 0.05  # s: the last command's period, the watchdog's tick and one state
