@@ -18,6 +18,7 @@ import dataclasses
 import datetime
 import functools
 import math
+import os
 import sys
 from typing import Any, NamedTuple, Sequence
 
@@ -458,7 +459,7 @@ class MrlsEstimatorNode(Node):
     def _on_save_model(self, _request: Trigger.Request, response: Trigger.Response
                        ) -> Trigger.Response:
         """``~/save_model``: write the current estimate and ``σ² C`` to ``save_model_file``."""
-        path = self._save_file
+        path = os.path.expanduser(self._save_file)    # a relative path: the node's cwd
         response.success = False
         if not path:
             response.message = ('save_model_file is empty: set it first (ros2 param set '

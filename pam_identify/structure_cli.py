@@ -26,7 +26,7 @@ from typing import Sequence, TextIO
 import numpy as np
 
 from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
-from pam_identify.cli import PROG, add_data_arguments
+from pam_identify.cli import EXIT_FAILURE, EXIT_OK, PROG, add_data_arguments
 from pam_identify.objective import MAX_DELAY, IdentificationError
 from pam_identify.structure import (CRITERIA, StructureFit, StructureGrid, best_structure,
                                     scan_structures)
@@ -35,7 +35,6 @@ from pam_sim.cli_parser import EXIT_BAD_INPUT, OneLineParser
 __all__ = ['build_structure_parser', 'structure_main', 'STRUCTURE_REPORT_FILES']
 
 STRUCTURE_REPORT_FILES = ('structure.json', 'structure.png')
-EXIT_OK, EXIT_FAILURE = 0, 1
 
 
 def _grid_int(low: int, high: int):
