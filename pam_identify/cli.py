@@ -59,6 +59,8 @@ PROG = 'pam_identify'
 METHODS = ('ls', 'ga', 'mga')
 EXIT_OK = 0
 EXIT_FAILURE = 1
+EXIT_CODES_HELP = ('exit codes: 0 success, 2 bad input (one line on stderr, nothing written),\n'
+                   '  1 an output could not be written.')
 
 
 class OutputError(ValueError):
@@ -316,8 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
             '    MATLAB resid) and\n'
             '    with --validate validation.png (fit % = 100 (1 - NRMSE), as MATLAB compare).\n'
             'Progress per generation goes to stderr; the summary to stdout.\n'
-            'exit codes: 0 success, 2 bad input (one line on stderr, nothing written),\n'
-            '  1 an output could not be written.\n'
+            + EXIT_CODES_HELP + '\n'
             'A bag whose recorder was killed (no metadata.yaml): pam_identify reindex BAG.\n'
             'Orders and delay not known: pam_identify structure BAG (--help: how it chooses).'))
     parser.add_argument('bag', type=Path, metavar='BAG',

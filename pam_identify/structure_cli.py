@@ -26,7 +26,7 @@ from typing import Sequence, TextIO
 import numpy as np
 
 from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
-from pam_identify.cli import EXIT_FAILURE, EXIT_OK, PROG, add_data_arguments
+from pam_identify.cli import EXIT_CODES_HELP, EXIT_FAILURE, EXIT_OK, PROG, add_data_arguments
 from pam_identify.objective import MAX_DELAY, IdentificationError
 from pam_identify.structure import (CRITERIA, StructureFit, StructureGrid, best_structure,
                                     scan_structures)
@@ -65,8 +65,7 @@ def build_structure_parser() -> argparse.ArgumentParser:
             'outputs: the --top structures by the criterion on stdout and the pam_identify\n'
             'command that identifies the chosen one; --report-dir: structure.json (every fit)\n'
             'and structure.png (the best loss per number of parameters).\n'
-            'exit codes: 0 success, 2 bad input (one line on stderr, nothing written),\n'
-            '  1 an output could not be written.'))
+            + EXIT_CODES_HELP))
     parser.add_argument('bag', type=Path, metavar='BAG',
                         help='rosbag2 directory (mcap or sqlite3) or a single .mcap/.db3 file')
     parser.add_argument('--validate', type=Path, metavar='BAG2',

@@ -516,6 +516,57 @@ class ParameterClient:
         return parameter_value_to_python(response.values[0])
 
 
+class PControllerRun:
+    """
+    ``mvc_controller`` as a P controller (``law: pid``, ``ki = kd = 0``), fed by the observer.
+
+    :meth:`feed` holds the joint's reading at ``position`` against a constant reference and
+    returns the ``valve_command`` values that came back.
+    """
+
+    def __init__(self, harness: ProcessHarness, observer: Observer) -> None:
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+
+        self.observer = observer
+        self.process = harness.start('mvc_controller', params={'law': 'pid', 'pid.ki': 0.0,
+                                                               'pid.kd': 0.0})
+        observer.subscribe('valve_command', Float64)
+        self.states = observer.publisher('joint_states', JointState)
+        self.reference = observer.publisher('reference', JointState)
+        self._step = 0
+
+    def matched(self) -> bool:
+        """Tell whether the controller subscribes both inputs and publishes its commands."""
+        return (self.states.get_subscription_count() > 0
+                and self.reference.get_subscription_count() > 0
+                and self.observer.node.count_publishers('/valve_command') > 0)
+
+    def feed(self, samples: int, reference: float = 0.1, position: float = 0.0,
+             timeout: float = 10.0) -> list[float]:
+        """Send ``samples`` at 100 Hz; return the commands [V] (waits for half of them)."""
+        since = time.monotonic()
+        for _ in range(samples):
+            self._step += 1
+            self.reference.publish(sample_state(reference, self._step))
+            self.states.publish(sample_state(position, self._step))
+            time.sleep(0.01)
+        self.observer.wait_for_messages('valve_command', samples // 2, timeout=timeout,
+                                        since=since)
+        time.sleep(0.2)
+        return [r.message.data for r in self.observer.received('valve_command', since=since)]
+
+
+def sample_state(position: float, step: int, joint: str = 'pam_joint') -> Any:
+    """Return a ``JointState`` of ``joint`` at ``position`` [rad], stamped 100 s + step · 10 ms."""
+    from sensor_msgs.msg import JointState
+
+    message = JointState(name=[joint], position=[position], velocity=[0.0], effort=[0.0])
+    message.header.stamp.sec, message.header.stamp.nanosec = \
+        100 + step // 100, (step % 100) * 10_000_000
+    return message
+
+
 def stamp_seconds(message: Any) -> float:
     """``header.stamp`` of a stamped message [s]."""
     return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec

@@ -17,7 +17,8 @@ from typing import Any
 import pytest
 
 from pam_sim.parameters import near_miss, spec
-from process_harness import Observer, ParameterClient, ProcessHarness, require_scripts
+from process_harness import (Observer, ParameterClient, PControllerRun, ProcessHarness,
+                             require_scripts, sample_state)
 
 pytestmark = pytest.mark.ros
 
@@ -153,11 +154,7 @@ def test_estimator_forgetting_factor_at_run_time(tmp_path: Path) -> None:
             # A slow oscillation about 5 V: enough excitation to pass the dead zone.
             for k in range(start, start + samples):
                 applied.publish(Float64(data=5.0 + 0.5 * math.sin(0.3 * k)))
-                message = JointState(name=['pam_joint'], position=[0.2 * math.sin(0.1 * k)],
-                                     velocity=[0.0], effort=[0.0])
-                message.header.stamp.sec, message.header.stamp.nanosec = 100 + k // 100, \
-                    (k % 100) * 10_000_000
-                states.publish(message)
+                states.publish(sample_state(0.2 * math.sin(0.1 * k), k))
                 time.sleep(0.01)
 
         assert observer.wait_for(
@@ -187,37 +184,18 @@ def test_estimator_forgetting_factor_at_run_time(tmp_path: Path) -> None:
 
 def test_controller_gains_at_run_time(tmp_path: Path) -> None:
     """PID gains: a larger kp moves valve_command; negative gains and Ts <= 0 are refused."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
-
     require_scripts('mvc_controller')
     with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
-        controller = harness.start('mvc_controller', params={'law': 'pid', 'pid.ki': 0.0,
-                                                             'pid.kd': 0.0})
-        observer.subscribe('valve_command', Float64)
-        states = observer.publisher('joint_states', JointState)
-        reference = observer.publisher('reference', JointState)
+        run = PControllerRun(harness, observer)
+        controller = run.process
         client = ParameterClient(observer, 'mvc_controller')
-        assert observer.wait_for(
-            lambda: states.get_subscription_count() > 0
-            and reference.get_subscription_count() > 0, timeout=20.0), harness.outputs()
-        step = [0]
+        assert observer.wait_for(run.matched, timeout=20.0), harness.outputs()
 
         def feed(samples: int) -> float:
             """Hold y = 0 rad against r = 0.1 rad; return the last valve command [V]."""
-            since = time.monotonic()
-            for _ in range(samples):
-                step[0] += 1
-                stamp = (100 + step[0] // 100, (step[0] % 100) * 10_000_000)
-                for publisher, position in ((reference, 0.1), (states, 0.0)):
-                    message = JointState(name=['pam_joint'], position=[position],
-                                         velocity=[0.0], effort=[0.0])
-                    message.header.stamp.sec, message.header.stamp.nanosec = stamp
-                    publisher.publish(message)
-                time.sleep(0.01)
-            assert observer.wait_for_messages('valve_command', samples // 2, timeout=10.0,
-                                              since=since), harness.outputs()
-            return observer.received('valve_command')[-1].message.data
+            commands = run.feed(samples)
+            assert len(commands) >= samples // 2, harness.outputs()
+            return commands[-1]
 
         kp = client.get('pid.kp')
         u_before = feed(20)

@@ -17,7 +17,8 @@ import pytest
 
 from pam_identify.arx import ArxModel
 from pam_identify.model_file import load_model, save_model
-from process_harness import Observer, ParameterClient, ProcessHarness, require_scripts
+from process_harness import (Observer, ParameterClient, PControllerRun, ProcessHarness,
+                             require_scripts, sample_state)
 
 pytestmark = pytest.mark.ros
 
@@ -65,11 +66,7 @@ def test_estimator_saves_its_estimate_and_resets_to_the_model_file(tmp_path: Pat
             for _ in range(samples):
                 k = step[0] = step[0] + 1
                 applied.publish(Float64(data=5.0 + float(u[k - 1])))
-                message = JointState(name=['pam_joint'], position=[float(y[k])],
-                                     velocity=[0.0], effort=[0.0])
-                message.header.stamp.sec, message.header.stamp.nanosec = \
-                    100 + k // 100, (k % 100) * 10_000_000
-                states.publish(message)
+                states.publish(sample_state(float(y[k]), k))
                 time.sleep(0.005)
             assert observer.wait_for_messages('arx_params', samples // 2, timeout=20.0,
                                               since=since), harness.outputs()
@@ -114,42 +111,17 @@ def test_estimator_saves_its_estimate_and_resets_to_the_model_file(tmp_path: Pat
 
 
 def test_controller_hold_service_holds_5_v_and_resumes(tmp_path: Path) -> None:
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64, Float64MultiArray
+    from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import SetBool
 
     require_scripts('mvc_controller')
     with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
-        controller = harness.start('mvc_controller', params={'law': 'pid', 'pid.ki': 0.0,
-                                                             'pid.kd': 0.0})
-        observer.subscribe('valve_command', Float64)
+        run = PControllerRun(harness, observer)
+        controller, feed = run.process, run.feed
         observer.subscribe('controller_diagnostics', Float64MultiArray)
-        states = observer.publisher('joint_states', JointState)
-        reference = observer.publisher('reference', JointState)
         hold = observer.node.create_client(SetBool, '/mvc_controller/hold')
-        assert observer.wait_for(lambda: states.get_subscription_count() > 0
-                                 and reference.get_subscription_count() > 0
-                                 and observer.node.count_publishers('/valve_command') > 0
-                                 and observer.node.count_publishers('/controller_diagnostics')
-                                 > 0, timeout=20.0), harness.outputs()
-        step = [0]
-
-        def feed(samples: int) -> list[float]:
-            """Hold y = 0 rad against r = 0.1 rad; return the valve commands that came back."""
-            since = time.monotonic()
-            for _ in range(samples):
-                step[0] += 1
-                stamp = (100 + step[0] // 100, (step[0] % 100) * 10_000_000)
-                for publisher, position in ((reference, 0.1), (states, 0.0)):
-                    message = JointState(name=['pam_joint'], position=[position],
-                                         velocity=[0.0], effort=[0.0])
-                    message.header.stamp.sec, message.header.stamp.nanosec = stamp
-                    publisher.publish(message)
-                time.sleep(0.01)
-            observer.wait_for_messages('valve_command', samples // 2, timeout=5.0, since=since)
-            time.sleep(0.2)
-            return [r.message.data for r in observer.received('valve_command', since=since)]
-
+        assert observer.wait_for(lambda: run.matched() and observer.node.count_publishers(
+            '/controller_diagnostics') > 0, timeout=20.0), harness.outputs()
         # best effort joint_states: the first samples can be lost while the process starts
         assert any(len(feed(20)) >= 10 for _ in range(10)), harness.outputs()
         running = feed(20)
