@@ -5,7 +5,7 @@
     ros2 launch pam_manipulator pam_loop.launch.xml
     ros2 launch pam_manipulator pam_loop.launch.xml law:=pid trajectory:=sine
     ros2 launch pam_manipulator pam_loop.launch.xml model:=$HOME/arx_integrator.yaml record:=true
-    ros2 launch pam_manipulator pam_loop.launch.xml simulate:=false    # the real joint
+    ros2 launch pam_manipulator pam_loop.launch.xml simulate:=false start_held:=true  # real joint
 
   simulate:=true: joint_sim is the joint and, in realtime mode, the clock (/clock) that every
   other node follows. simulate:=false: the joint's own driver publishes joint_states and
@@ -48,6 +48,11 @@
     <choice value="true"/>
     <choice value="false"/>
   </arg>
+  <arg name="start_held" default="false"
+       description="true: mvc_controller starts holding the valve at 5 V until a call of its ~/hold service with data false releases it (a first start on the real joint)">
+    <choice value="true"/>
+    <choice value="false"/>
+  </arg>
   <arg name="sigkill_timeout" default="15.0"
        description="seconds launch waits after its SIGTERM (sent 5 s after SIGINT) before it sends SIGKILL to what still runs (read by launch itself: room for the recorder to take what is on its way and close its bag)"/>
 
@@ -71,6 +76,7 @@
     <param from="$(var model)"/>
     <param name="law" value="$(var law)"/>
     <param name="adaptive" value="$(var adaptive)"/>
+    <param name="start_held" value="$(var start_held)"/>
     <param name="use_sim_time" value="$(var simulate)"/>
   </node>
 

@@ -138,10 +138,13 @@ class MvcControllerNode(Node):
                 description='publish controller_diagnostics with every n-th valve_command only '
                             '(1: with each) [samples]',
                 integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)])).value
+        start_held = self.declare_parameter('start_held', False, ParameterDescriptor(
+            description='start holding the valve at 5 V until ~/hold false releases it (a '
+                        'first start on the real joint)', read_only=True)).value
         self._commands = 0                   # valve_command messages published so far
         self._holding = True                 # the last command was the 5 V hold
         self._holding_reason = 'no reference yet'   # why, for /diagnostics
-        self._held = False                   # the valve held at 5 V on request (~/hold)
+        self._held = start_held              # the valve held at 5 V on request (~/hold)
         self._fallback_samples = 0           # samples on MVC's fallback law so far
         self._reported = (0, 0)              # (commands, fallback samples) at the last report
         self._last_sample_time: float | None = None   # joint_states time of it [s]
@@ -199,6 +202,8 @@ class MvcControllerNode(Node):
             self._diagnostic_names)
         self._command = SerializedTemplate.float64()
         self.create_service(SetBool, '~/hold', self._on_hold)
+        if self._held:
+            self.get_logger().warning('start_held: holding the valve at 5 V until ~/hold false')
 
     # -- laws and parameters -------------------------------------------------------------------
     @staticmethod

@@ -11,6 +11,7 @@
     joint_name: pam_joint     # JointState.name entry to control (read only)
     law: gpc                  # mvc (the paper's eqs. 21-32) | gpc (default) | pid (baseline)
     adaptive: true            # true: newest arx_params; false: the fixed model.* of the file
+    start_held: false         # true: hold the valve at 5 V until ~/hold false (read only)
     model_timeout: 0.5        # arx_params older than this [s of joint_states time]: stale, warned
     diagnostics_decimation: 1 # controller_diagnostics with every n-th valve_command (1: each)
     mvc:

@@ -524,13 +524,14 @@ class PControllerRun:
     returns the ``valve_command`` values that came back.
     """
 
-    def __init__(self, harness: ProcessHarness, observer: Observer) -> None:
+    def __init__(self, harness: ProcessHarness, observer: Observer,
+                 start_held: bool = False) -> None:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
         self.observer = observer
-        self.process = harness.start('mvc_controller', params={'law': 'pid', 'pid.ki': 0.0,
-                                                               'pid.kd': 0.0})
+        self.process = harness.start('mvc_controller', params={
+            'law': 'pid', 'pid.ki': 0.0, 'pid.kd': 0.0, 'start_held': start_held})
         observer.subscribe('valve_command', Float64)
         self.states = observer.publisher('joint_states', JointState)
         self.reference = observer.publisher('reference', JointState)

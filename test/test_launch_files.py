@@ -71,7 +71,8 @@ def test_loop_launch_arguments_reach_the_nodes(tmp_path):
     assert default['joint_sim'].on_exit_shutdown, 'the clock gone, the loop ends'
     inline = {name: {k: v for p in node.params if isinstance(p, dict) for k, v in p.items()}
               for name, node in default.items()}
-    assert inline['mvc_controller'] == {'law': 'gpc', 'adaptive': True, 'use_sim_time': True}
+    assert inline['mvc_controller'] == {'law': 'gpc', 'adaptive': True, 'start_held': False,
+                                        'use_sim_time': True}
     assert inline['joint_sim'] == {'mode': 'realtime', 'use_sim_time': True}
     model = REPO_ROOT / 'params' / 'models' / 'sim_joint_gpc.yaml'
     for name in ('mrls_estimator', 'mvc_controller'):
@@ -81,10 +82,11 @@ def test_loop_launch_arguments_reach_the_nodes(tmp_path):
     model.write_text((REPO_ROOT / 'params' / 'models' / 'sim_joint_gpc.yaml').read_text())
     real = {node.executable: node for node in launch.nodes(
         simulate='false', record='true', law='pid', adaptive='false', namespace='pam',
-        model=str(model))}
+        model=str(model), start_held='true')}
     assert set(real) == set(LOOP_SCRIPTS) - {'joint_sim'} | {'bag_recorder'}
     controller = real['mvc_controller']
     assert {'law': 'pid'} in controller.params and {'adaptive': False} in controller.params
+    assert {'start_held': True} in controller.params
     assert model in controller.params
     assert all({'use_sim_time': False} in node.params for node in real.values())
     arguments = controller.ros_arguments(tmp_path)
@@ -104,7 +106,7 @@ def test_a_model_path_that_is_no_file_is_dropped_with_a_warning_as_launch_does(t
 
 @pytest.mark.parametrize('path, argument, value', [
     (LOOP, 'simulate', '1'), (LOOP, 'law', 'lqr'), (LOOP, 'trajectory', 'prbs'),
-    (LOOP, 'record', 'yes'), (IDENTIFICATION, 'storage', 'rosbag'),
+    (LOOP, 'record', 'yes'), (LOOP, 'start_held', 'on'), (IDENTIFICATION, 'storage', 'rosbag'),
 ])
 def test_an_argument_outside_its_choices_is_refused(path, argument, value):
     """simulate:=1 would pass an if= test but reach use_sim_time as an int: refused first."""

@@ -116,7 +116,7 @@ def test_controller_hold_service_holds_5_v_and_resumes(tmp_path: Path) -> None:
 
     require_scripts('mvc_controller')
     with ProcessHarness(tmp_path) as harness, Observer(harness.domain_id) as observer:
-        run = PControllerRun(harness, observer)
+        run = PControllerRun(harness, observer, start_held=True)
         controller, feed = run.process, run.feed
         observer.subscribe('controller_diagnostics', Float64MultiArray)
         hold = observer.node.create_client(SetBool, '/mvc_controller/hold')
@@ -124,6 +124,9 @@ def test_controller_hold_service_holds_5_v_and_resumes(tmp_path: Path) -> None:
             '/controller_diagnostics') > 0, timeout=20.0), harness.outputs()
         # best effort joint_states: the first samples can be lost while the process starts
         assert any(len(feed(20)) >= 10 for _ in range(10)), harness.outputs()
+        assert all(v == 5.0 for v in feed(20))         # start_held
+        answer = observer.call(hold, SetBool.Request(data=False))
+        assert answer.success and answer.message == 'pid resumed from 5 V'
         running = feed(20)
         assert running[-1] > 5.05                      # 5 V + kp · 0.1 rad
         answer = observer.call(hold, SetBool.Request(data=True))
@@ -142,4 +145,5 @@ def test_controller_hold_service_holds_5_v_and_resumes(tmp_path: Path) -> None:
         resumed = feed(20)
         assert resumed[-1] == pytest.approx(running[-1], abs=1e-6)
         assert math.isfinite(resumed[0]) and controller.alive(), harness.outputs()
+    assert 'start_held: holding the valve at 5 V until ~/hold false' in controller.output()
     assert 'holding the valve at 5 V on request' in controller.output()
