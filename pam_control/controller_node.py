@@ -268,15 +268,22 @@ class MvcControllerNode(Node):
         """``~/hold``: true holds the valve at 5 V until false resumes the law from rest."""
         response.success = True
         if request.data == self._held:
-            response.message = 'already ' + ('holding the valve at 5 V' if self._held
-                                             else f'running {self._law_name}')
+            if self._held:
+                response.message = 'already holding the valve at 5 V'
+            elif self._holding:
+                response.message = f'not held on request (holding: {self._holding_reason})'
+            else:
+                response.message = f'not held on request: running {self._law_name}'
             return response
         self._held = request.data
         if self._held:
             response.message = 'holding the valve at 5 V on request until ~/hold false'
             self.get_logger().warning(response.message)
         else:
-            self._law.reset()            # bumpless: the law starts from the 5 V it held
+            # The law restarts from rest: GPC and MVC from their hold voltage (5 V unless
+            # gpc.hold_voltage says otherwise), the PID with no integral; the reference's
+            # step, if it moved meanwhile, enters through the law's own step shaping.
+            self._law.reset()
             response.message = f'{self._law_name} resumed from 5 V'
             self.get_logger().info(response.message)
         return response

@@ -281,13 +281,18 @@ def _structure_paragraph(root: Path, model: ArxModel) -> list[str]:
     used = next((entry for entry in document['structures']
                  if (entry['na'], entry['nb'], entry['delay']) == (model.na, model.nb,
                                                                    model.delay)), None)
+
+    def loss(entry: dict) -> str:
+        value = entry.get('validation_loss')
+        return '—' if value is None else f'{value:.4g} rad²'
+
     text = (f'Structure selection (`pam_identify structure --integrator --validate`, least '
             f'squares on {len(document["structures"])} structures, one-step prediction loss '
             f'on the validation bag): na = {chosen["na"]}, nb = {chosen["nb"]}, '
-            f'd = {chosen["delay"]}, loss {chosen["validation_loss"]:.4g} rad²')
+            f'd = {chosen["delay"]}, loss {loss(chosen)}')
     if used is not None:
         text += (f'; the model used here (na = {model.na}, nb = {model.nb}, d = {model.delay}) '
-                 f'{used["validation_loss"]:.4g} rad²: GPC needs the response up to ≈ 1 Hz '
+                 f'{loss(used)}, kept for control: GPC needs the response up to ≈ 1 Hz '
                  'right, not the whitest residual')
     return [text + f' ([structure.json]({_relative(path, root)})).', '',
             *_figures(root, root / 'structure')]

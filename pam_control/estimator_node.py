@@ -20,6 +20,7 @@ import functools
 import math
 import os
 import sys
+from pathlib import Path
 from typing import Any, NamedTuple, Sequence
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
@@ -392,6 +393,7 @@ class MrlsEstimatorNode(Node):
         self._sample_time = model.sample_time   # [s], the model's (fixed over the node's life)
         self._max_gap = MAX_STAMP_GAP * model.sample_time
         self._published = 0                     # arx_params published so far
+        self._updates_at_reset = 0              # the core's updates at the last ~/reset
         self._reported_estimates = 0            # _published at the last /diagnostics
         self.dropped_inputs = 0
         self.voltages_received = 0
@@ -449,6 +451,7 @@ class MrlsEstimatorNode(Node):
                   ) -> Trigger.Response:
         """``~/reset``: the estimate, its covariance and forgetting back to the model file's."""
         self._estimator.restart_estimate()
+        self._updates_at_reset = self._estimator.diagnostics.updates
         response.success = True
         response.message = ('estimate restarted from the initial model '
                             f'({_coefficients(self._parameter_names, self._estimator.theta)}); '
@@ -459,27 +462,33 @@ class MrlsEstimatorNode(Node):
     def _on_save_model(self, _request: Trigger.Request, response: Trigger.Response
                        ) -> Trigger.Response:
         """``~/save_model``: write the current estimate and ``σ² C`` to ``save_model_file``."""
-        path = os.path.expanduser(self._save_file)    # a relative path: the node's cwd
         response.success = False
-        if not path:
+        if not self._save_file:
             response.message = ('save_model_file is empty: set it first (ros2 param set '
                                 f'{self.get_fully_qualified_name()} save_model_file '
                                 '/path/model.yaml)')
             return response
-        model = self._estimator.model
-        updates = self._estimator.diagnostics.updates
+        # '~' expanded, a relative path from the node's working directory, said absolute
+        path = Path(os.path.abspath(os.path.expanduser(self._save_file)))
+        problem = ('is a directory' if path.is_dir() else
+                   f'{path.parent} is no directory' if not path.parent.is_dir() else '')
+        updates = self._estimator.diagnostics.updates - self._updates_at_reset
+        since = 'since the last ~/reset' if self._updates_at_reset else 'since the start'
         stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
-        try:
-            save_model(path, model, comment=(
-                f'ARX model estimated online by {self.get_fully_qualified_name()} (MRLS, '
-                f'forgetting {self._config.forgetting}) after {updates} updates, {stamp}\n'
-                'load with: --ros-args --params-file <this file>'))
-        except (OSError, ValueError) as err:     # ValueError: a path rclpy accepts, the OS not
-            response.message = f'could not write {path}: {err}'
+        if not problem:
+            try:
+                save_model(path, self._estimator.model, comment=(
+                    f'ARX model estimated online by {self.get_fully_qualified_name()} (MRLS, '
+                    f'forgetting {self._config.forgetting}), {updates} updates {since}, '
+                    f'{stamp}\nload with: --ros-args --params-file <this file>'))
+            except (OSError, ValueError) as err:   # ValueError: a path rclpy accepts, the OS not
+                problem = getattr(err, 'strerror', None) or str(err)
+        if problem:
+            response.message = f'could not write {path}: {problem}'
             self.get_logger().warning(response.message)
             return response
         response.success = True
-        response.message = (f'estimate after {updates} updates written to {path} '
+        response.message = (f'estimate ({updates} updates {since}) written to {path} '
                             f'({_coefficients(self._parameter_names, self._estimator.theta)})')
         self.get_logger().info(response.message)
         return response

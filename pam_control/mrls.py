@@ -275,21 +275,23 @@ class MrlsEstimator:
         the regressor history and the counters; the forgetting state φ, λ, ν (eqs. 17–20)
         goes on too, except a part whose start value (``phi0``, ``lambda0``, ``nu0``) ``config``
         changes: that part starts again from it. Turning ``estimate_offset`` on or off changes
-        the length of θ: the new estimator then starts from the current model (its offset and
-        covariance carried over as the initial model's), with the history, forgetting state
-        and counters kept all the same.
+        the length of θ: the new estimator goes on from the current model (its offset and
+        ``C`` carried over, ``c`` added or dropped), with the history, forgetting state and
+        counters kept all the same; its initial model stays the one this estimator was started
+        from, with ``c`` added or dropped.
         """
         same_size = config.estimate_offset == self.config.estimate_offset
-        other = MrlsEstimator(self._template if same_size else self.model, config)
-        if same_size:
-            other._theta = self._theta.copy()
-            other._covariance = self._covariance.copy()
-            other._noise_variance = self._noise_variance
-            other._good = self._good
+        other = MrlsEstimator(self._template, config)
+        source = self if same_size else MrlsEstimator(self.model, config)
+        other._theta = source._theta.copy()
+        other._covariance = source._covariance.copy()
+        other._noise_variance = source._noise_variance
         old = self.config
         other._phi_f = self._phi_f if config.phi0 == old.phi0 else config.phi0
         other._lambda = self._lambda if config.lambda0 == old.lambda0 else config.lambda0
         other._nu = self._nu if config.nu0 == old.nu0 else config.nu0
+        other._good = self._good if same_size else (
+            other._theta, other._covariance, other._phi_f, other._lambda, other._nu)
         other._y_lags = list(self._y_lags)
         other._u_lags = list(self._u_lags)
         other._y_last = self._y_last

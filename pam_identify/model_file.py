@@ -116,16 +116,19 @@ def save_model(path: Path | str, model: ArxModel, comment: str = '') -> None:
     Write ``model`` as a ROS 2 parameter file (``/**: ros__parameters: model: ...``).
 
     Written to a temporary file beside ``path`` and renamed over it: a reader never sees half
-    a file, and a failed write leaves the former file as it was.
+    a file, and a failed write leaves the former file as it was. A symbolic link is followed
+    (the file it names is replaced, the link kept); the file keeps the mode of the one it
+    replaces, a new one gets 0644 (mkstemp's 0600 would hide the model from other users).
     """
     document = {'/**': {'ros__parameters': {MODEL_PARAMETER_PREFIX: model_to_parameters(model)}}}
     text = yaml.safe_dump(document, sort_keys=False, default_flow_style=None)
     header = ''.join(f'# {line}\n' for line in comment.splitlines())
-    target = Path(path)
+    target = Path(os.path.realpath(path))
+    mode = target.stat().st_mode & 0o7777 if target.is_file() else 0o644
     handle, temporary = tempfile.mkstemp(prefix=f'.{target.name}.', dir=target.parent)
     try:
-        os.fchmod(handle, 0o644)      # mkstemp's 0600 would hide the model from other users
         with os.fdopen(handle, 'w') as stream:
+            os.fchmod(stream.fileno(), mode)
             stream.write(header + text)
         os.replace(temporary, target)
     except BaseException:

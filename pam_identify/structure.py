@@ -171,8 +171,10 @@ def scan_structures(u: np.ndarray, y: np.ndarray, grid: StructureGrid, *,
     if validation is not None:
         u_val, y_val = (finite_signal('validation u', validation[0]),
                         finite_signal('validation y', validation[1]))
-        if u_val.shape != y_val.shape or y_val.size <= grid.start + 1:
-            raise IdentificationError('validation data too short or of unequal lengths')
+        if u_val.shape != y_val.shape or y_val.size <= grid.start + 2 * largest:
+            raise IdentificationError(f'validation data: need more than '
+                                      f'{grid.start + 2 * largest} samples of u and y alike, '
+                                      f'got {u_val.size} and {y_val.size}')
     fits = []
     for structure, delay in grid.structures(sample_time):
         phi, target = regression(u, y, structure, delay, grid.start)
@@ -200,4 +202,6 @@ def best_structure(fits: list[StructureFit], criterion: str = 'mdl') -> Structur
 
     ``selstruc``'s automatic choice (``'mdl'`` or ``'aic'``), or the lowest validation loss.
     """
+    if not fits:
+        raise IdentificationError('no structure fitted to choose from')
     return min(fits, key=lambda fit: (fit.criterion(criterion), fit.parameters))

@@ -15,18 +15,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import math
+import os
+import shlex
 import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Sequence, TextIO
+from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
 from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
-from pam_identify.cli import EXIT_CODES_HELP, EXIT_FAILURE, EXIT_OK, PROG, add_data_arguments
+from pam_identify.cli import (EXIT_CODES_HELP, EXIT_FAILURE, EXIT_OK, PROG, add_data_arguments,
+                              build_parser)
+from pam_identify.identification import MAX_ORDER
 from pam_identify.objective import MAX_DELAY, IdentificationError
 from pam_identify.structure import (CRITERIA, StructureFit, StructureGrid, best_structure,
                                     scan_structures)
@@ -35,9 +38,12 @@ from pam_sim.cli_parser import EXIT_BAD_INPUT, OneLineParser
 __all__ = ['build_structure_parser', 'structure_main', 'STRUCTURE_REPORT_FILES']
 
 STRUCTURE_REPORT_FILES = ('structure.json', 'structure.png')
+#: The data options passed on to the printed ``pam_identify`` command when not at their default.
+DATA_OPTIONS = ('input_topic', 'output_topic', 'joint', 'input_offset', 'max_jitter')
 
 
-def _grid_int(low: int, high: int):
+def _grid_int(low: int, high: int) -> Callable[[str], int]:
+    """Return an argparse type that accepts an integer in ``low..high``."""
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -70,10 +76,11 @@ def build_structure_parser() -> argparse.ArgumentParser:
                         help='rosbag2 directory (mcap or sqlite3) or a single .mcap/.db3 file')
     parser.add_argument('--validate', type=Path, metavar='BAG2',
                         help='validation bag (default criterion then: validation)')
-    parser.add_argument('--max-na', type=_grid_int(1, 10), default=4, metavar='N',
-                        help='largest order of A, 1..10 (default: %(default)s)')
-    parser.add_argument('--max-nb', type=_grid_int(1, 10), default=4, metavar='N',
-                        help='largest number of B coefficients, 1..10 (default: %(default)s)')
+    parser.add_argument('--max-na', type=_grid_int(1, MAX_ORDER), default=4, metavar='N',
+                        help=f'largest order of A, 1..{MAX_ORDER} (default: %(default)s)')
+    parser.add_argument('--max-nb', type=_grid_int(1, MAX_ORDER), default=4, metavar='N',
+                        help=f'largest number of B coefficients, 1..{MAX_ORDER} '
+                             '(default: %(default)s)')
     parser.add_argument('--max-delay', type=_grid_int(0, MAX_DELAY), default=MAX_DELAY,
                         metavar='D', help=f'largest extra dead time d [samples], 0..{MAX_DELAY} '
                                           '(default: %(default)s)')
@@ -92,9 +99,10 @@ def build_structure_parser() -> argparse.ArgumentParser:
 
 
 def _fit_entry(fit: StructureFit) -> dict:
+    """Return the JSON entry of one fit (a non-finite figure as ``null``)."""
     model = fit.model
     entry = {'na': model.na, 'nb': model.nb, 'delay': model.delay, 'parameters': fit.parameters,
-             'a': list(model.a), 'b': list(model.b)}
+             'a': list(model.a), 'b': list(model.b), 'c': model.offset}
     for name in ('loss', 'fpe', 'aic', 'mdl', 'validation_loss'):
         value = getattr(fit, name)
         if value is not None:   # AIC = ln V is -inf on noise-free data: null in JSON
@@ -102,19 +110,26 @@ def _fit_entry(fit: StructureFit) -> dict:
     return entry
 
 
-def _command(bag: Path, fit: StructureFit, grid: StructureGrid,
-             offset: bool | None) -> str:
+def _command(args: argparse.Namespace, fit: StructureFit, grid: StructureGrid) -> str:
+    """Return the ``pam_identify`` command (shell-quoted) that fits ``fit``'s structure."""
     model = fit.model
-    words = [PROG, str(bag), '--na', str(model.na), '--nb', str(model.nb),
-             '--delay', str(model.delay)]
+    words = [PROG, str(args.bag), '--method', 'ls', '--na', str(model.na),
+             '--nb', str(model.nb), '--delay', str(model.delay)]
     if grid.integrator:
         words.append('--integrator')
-    if offset is not None and offset != grid.integrator:
-        words.append('--offset' if offset else '--no-offset')
-    return ' '.join(words)
+    if args.offset is not None and args.offset != grid.integrator:
+        words.append('--offset' if args.offset else '--no-offset')
+    defaults = build_parser().parse_args([str(args.bag)])
+    for name in DATA_OPTIONS:
+        if getattr(args, name) != getattr(defaults, name):
+            words += ['--' + name.replace('_', '-'), str(getattr(args, name))]
+    if args.validate is not None:
+        words += ['--validate', str(args.validate)]
+    return shlex.join(words)
 
 
 def _print_table(stream: TextIO, fits: list[StructureFit], criterion: str, top: int) -> None:
+    """Print the ``top`` fits by ``criterion``, best first."""
     ranked = sorted(fits, key=lambda f: (f.criterion(criterion), f.parameters))[:top]
     validated = fits[0].validation_loss is not None
     header = (f'{"na":>3} {"nb":>3} {"d":>2} {"p":>3} {"loss V":>11} {"FPE":>11} {"AIC":>9} '
@@ -200,10 +215,10 @@ def structure_main(argv: Sequence[str], stdout: TextIO | None = None,
             data.u, data.y, grid, sample_time=data.sample_time,
             validation=None if validation is None else (validation.u, validation.y))
     except (BagError, IdentificationError) as err:
-        print(f'{PROG}: error: {one_line(str(err))}', file=stderr)
+        print(f'{PROG} structure: error: {one_line(str(err))}', file=stderr)
         return EXIT_BAD_INPUT
     chosen = best_structure(fits, criterion)
-    command = _command(args.bag, chosen, grid, args.offset)
+    command = _command(args, chosen, grid)
     print(f'{data.path}: {data.samples} samples, Ts = {data.sample_time * 1e3:.4g} ms; '
           f'{len(fits)} structures (na 1..{grid.max_na}, nb 1..{grid.max_nb}, '
           f'd 0..{grid.max_delay}{", integrator" if grid.integrator else ""}), '
@@ -212,6 +227,14 @@ def structure_main(argv: Sequence[str], stdout: TextIO | None = None,
     _print_table(stdout, fits, criterion, args.top)
     print(f'chosen by {criterion}: na={chosen.model.na}, nb={chosen.model.nb}, '
           f'd={chosen.model.delay}; identify it with:\n  {command}', file=stdout)
+    edges = [name for name, value, edge in (
+        ('na', chosen.model.na, grid.max_na), ('nb', chosen.model.nb, grid.max_nb),
+        ('d', chosen.model.delay, grid.max_delay)) if value == edge and edge > 0]
+    if edges:
+        print(f'note: {", ".join(edges)} at the edge of the grid: the criterion may fall further '
+              f'beyond it (--max-na, --max-nb, --max-delay); a higher order also whitens what an '
+              'ARX model cannot explain (see the residual tests of pam_identify --report-dir)',
+              file=stdout)
     if args.report_dir is not None:
         document = {'bag': str(data.path), 'validation_bag': str(args.validate)
                     if args.validate else None, 'samples': data.samples,
@@ -224,8 +247,8 @@ def structure_main(argv: Sequence[str], stdout: TextIO | None = None,
         try:
             _write_report(args.report_dir, document, fits, criterion, chosen)
         except (OSError, ValueError) as err:
-            print(f'{PROG}: error: could not write the report: {one_line(str(err))}',
-                  file=stderr)
+            print(f'{PROG} structure: error: could not write the report: '
+                  f'{one_line(str(err))}', file=stderr)
             return EXIT_FAILURE
         print(f'report written to {args.report_dir}', file=stdout)
     return EXIT_OK

@@ -66,10 +66,11 @@ class Topics:
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST)
-# Every topic's publisher: reliable, keeping its last 1000 samples (10 s at 100 Hz) for a
-# reliable reader that fell behind. A recorder whose process got no CPU for seconds (swap, an
-# overloaded computer, SIGSTOP) asks for them once it runs again and loses none; with depth 10
-# it lost all but the last 10 (207 of 300 samples over 3 s). KEEP_LAST never blocks the
+# The publisher of every topic of the loop (not /diagnostics): reliable, keeping its last 1000
+# samples (10 s at 100 Hz) for a reliable reader that fell behind. A recorder whose process got
+# no CPU for seconds (swap, an overloaded computer, SIGSTOP) asks for them once it runs again
+# and loses none; with depth 10 it lost 292 of the 300 joint_states of a 3 s stop
+# (test_a_recorder_without_cpu_for_seconds_loses_nothing). KEEP_LAST never blocks the
 # publisher, and best-effort readers (the loop's joint_states) never ask for old samples.
 PUBLISHER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                            history=HistoryPolicy.KEEP_LAST)

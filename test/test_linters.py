@@ -24,7 +24,7 @@ CORE_MODULES = (
     'pam_identify.arx', 'pam_identify.model_file', 'pam_identify.least_squares',
     'pam_identify.ga', 'pam_identify.mga', 'pam_identify.encoding', 'pam_identify.objective',
     'pam_identify.identification', 'pam_identify.bag_io', 'pam_identify.report',
-    'pam_identify.empirical', 'pam_identify.validation',
+    'pam_identify.empirical', 'pam_identify.validation', 'pam_identify.structure',
     'pam_control.mrls', 'pam_control.laws', 'pam_control.mvc', 'pam_control.gpc',
     'pam_control.pid', 'pam_control.trajectory', 'pam_control.metrics', 'pam_control.scenario',
     'pam_control.carima', 'pam_control.law_common', 'pam_control.polynomials',

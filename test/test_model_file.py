@@ -106,3 +106,10 @@ def test_save_replaces_the_file_whole_and_leaves_nothing_on_failure(tmp_path) ->
     with pytest.raises(OSError):
         save_model(tmp_path / 'missing' / 'model.yaml', ArxModel(a=(-0.5,), b=(0.1,)))
     assert [p.name for p in tmp_path.iterdir()] == ['model.yaml']
+    # a link is followed, the file it names keeps its mode
+    target.chmod(0o640)
+    link = tmp_path / 'current.yaml'
+    link.symlink_to(target)
+    save_model(link, ArxModel(a=(-0.5,), b=(0.1,)))
+    assert link.is_symlink() and load_model(target).a == (-0.5,)
+    assert target.stat().st_mode & 0o777 == 0o640

@@ -417,6 +417,12 @@ def test_reconfigured_goes_on_where_the_estimator_was() -> None:
     np.testing.assert_array_equal(with_offset.theta[:4], original.theta)
     assert with_offset.theta[4] == 0.0
     assert with_offset.diagnostics.updates == original.diagnostics.updates
+    # ... and a restart still goes back to the model it was started from, c added
+    with_offset.restart_estimate()
+    np.testing.assert_array_equal(with_offset.theta, [*start_model().parameter_vector(), 0.0])
+    without = with_offset.reconfigured(replace(with_offset.config, estimate_offset=False))
+    without.restart_estimate()
+    np.testing.assert_array_equal(without.theta, start_model().parameter_vector())
 
 
 def test_restart_estimate_returns_to_the_initial_model_and_keeps_the_counters() -> None:

@@ -93,7 +93,12 @@ def test_estimator_saves_its_estimate_and_resets_to_the_model_file(tmp_path: Pat
 
         assert parameters.set('save_model_file', str(tmp_path / 'no_such_dir' / 'm.yaml'))[0]
         failed = observer.call(save, Trigger.Request())
-        assert not failed.success and 'could not write' in failed.message
+        assert not failed.success and failed.message == (
+            f'could not write {tmp_path}/no_such_dir/m.yaml: {tmp_path}/no_such_dir is no '
+            'directory')
+        assert parameters.set('save_model_file', str(tmp_path))[0]
+        failed = observer.call(save, Trigger.Request())
+        assert not failed.success and failed.message.endswith(': is a directory')
 
         updates = labelled(observer.received('mrls_diagnostics')[-1].message)['updates']
         answer = observer.call(reset, Trigger.Request())
@@ -106,6 +111,9 @@ def test_estimator_saves_its_estimate_and_resets_to_the_model_file(tmp_path: Pat
         np.testing.assert_allclose(after[:2], INITIAL.a, atol=0.02)
         diagnostics = labelled(observer.received('mrls_diagnostics')[-1].message)
         assert diagnostics['updates'] >= updates and diagnostics['resets'] == 0
+        assert parameters.set('save_model_file', str(target))[0]
+        answer = observer.call(save, Trigger.Request())
+        assert answer.success and 'updates since the last ~/reset' in answer.message
         assert estimator.alive(), harness.outputs()
     assert 'estimate restarted from the initial model' in estimator.output()
 
@@ -144,6 +152,8 @@ def test_controller_hold_service_holds_5_v_and_resumes(tmp_path: Path) -> None:
         assert answer.success and answer.message == 'pid resumed from 5 V'
         resumed = feed(20)
         assert resumed[-1] == pytest.approx(running[-1], abs=1e-6)
+        again = observer.call(hold, SetBool.Request(data=False))
+        assert again.success and again.message == 'not held on request: running pid'
         assert math.isfinite(resumed[0]) and controller.alive(), harness.outputs()
     assert 'start_held: holding the valve at 5 V until ~/hold false' in controller.output()
     assert 'holding the valve at 5 V on request' in controller.output()

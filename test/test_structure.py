@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -113,6 +115,11 @@ def test_bad_data_is_refused() -> None:
         best_structure(fits, 'validation')
     with pytest.raises(IdentificationError, match='criterion must be one of'):
         best_structure(fits, 'bic')
+    with pytest.raises(IdentificationError, match='no structure fitted'):
+        best_structure([], 'mdl')
+    with pytest.raises(IdentificationError, match='validation data: need more than'):
+        scan_structures(u, y, StructureGrid(max_na=2, max_nb=2, max_delay=1),
+                        validation=(u[:10], y[:10]))
 
 
 # -- the CLI on rosbag2 bags -------------------------------------------------------------------
@@ -139,7 +146,7 @@ def test_cli_chooses_reports_and_prints_the_next_command(
                      '--report-dir', str(report), '--top', '4']) == 0
     out = capsys.readouterr().out
     assert 'the best 4 by mdl' in out and 'chosen by mdl: na=2, nb=2, d=3' in out
-    command = f'pam_identify {bags["train"]} --na 2 --nb 2 --delay 3'
+    command = f'pam_identify {bags["train"]} --method ls --na 2 --nb 2 --delay 3'
     assert out.rstrip().splitlines()[-2].strip() == command
     table = [line for line in out.splitlines() if line[:3].strip().isdigit()]
     assert len(table) == 4 and table[0].split()[:3] == ['2', '2', '3']
@@ -149,9 +156,10 @@ def test_cli_chooses_reports_and_prints_the_next_command(
     assert (document['chosen']['na'], document['chosen']['nb'],
             document['chosen']['delay']) == (2, 2, 3)
     assert (report / 'structure.png').stat().st_size > 10_000
+    assert all(entry['c'] == 0.0 for entry in document['structures'])      # no offset term
     # the printed command identifies the same model
     model_file = tmp_path / 'model.yaml'
-    assert cli.main([*command.split()[1:], '--method', 'ls', '--out', str(model_file)]) == 0
+    assert cli.main([*command.split()[1:], '--out', str(model_file)]) == 0
     model = load_model(model_file)
     assert (model.na, model.nb, model.delay) == (2, 2, 3)
     np.testing.assert_allclose(model.a, TRUTH.a, atol=0.01)
@@ -168,6 +176,25 @@ def test_cli_validation_bag_is_the_default_criterion_with_validate(
     assert covers_true_lags(ArxModel(a=(0.0,) * na, b=(0.0,) * nb, delay=d)), chosen
 
 
+def test_cli_command_keeps_the_data_options_and_quotes_the_path(
+        bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    spaced = tmp_path / 'my bag'
+    spaced.symlink_to(bags['train'], target_is_directory=True)
+    assert cli.main(['structure', str(spaced), '--max-na', '2', '--max-nb', '2',
+                     '--max-delay', '3', '--input-topic', 'valve_command',
+                     '--input-offset', '4.5', '--validate', str(bags['validate'])]) == 0
+    out = capsys.readouterr().out
+    command = out.splitlines()[out.splitlines().index(next(
+        line for line in out.splitlines() if line.startswith('chosen by'))) + 1].strip()
+    words = shlex.split(command)
+    assert words[1] == str(spaced) and words[words.index('--input-offset') + 1] == '4.5'
+    assert words[words.index('--validate') + 1] == str(bags['validate'])
+    assert '--input-topic' not in words             # its default: not repeated
+    # the chosen d = 3 is the grid's edge: a note says so
+    assert re.search(r'note: (na, nb, )?d at the edge of the grid', out), out
+    assert cli.main([*words[1:], '--quiet']) == 0   # and the command runs as printed
+
+
 @pytest.mark.parametrize('args, message', [
     (['--criterion', 'validation'], '--criterion validation needs --validate BAG2'),
     (['--max-na', '11'], "argument --max-na: expected 1..10, got 11"),
@@ -182,8 +209,7 @@ def test_cli_bad_input_is_one_line_and_exit_2(bags: dict[str, Path], args: list[
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2, result
     lines = result.stderr.strip().splitlines()
-    assert lines[-1].startswith('pam_identify structure: error: ') or \
-        lines[-1].startswith('pam_identify: error: '), result.stderr
+    assert lines[-1].startswith('pam_identify structure: error: '), result.stderr
     assert message in lines[-1]
     assert not report.exists()
 
