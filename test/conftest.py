@@ -155,7 +155,7 @@ def isolated_ros(ros_subprocess_env) -> Iterator[object]:
     import rclpy
     from rclpy.context import Context
 
-    from process_harness import allocate_domain_id
+    from process_harness import allocate_domain_id, release_domain_id
 
     domain_id = allocate_domain_id()
     context = Context()
@@ -174,3 +174,4 @@ def isolated_ros(ros_subprocess_env) -> Iterator[object]:
             spinner.stop()
         if context.ok():
             rclpy.shutdown(context=context)
+        release_domain_id(domain_id)

@@ -137,13 +137,19 @@ def test_a_recorder_without_cpu_for_seconds_loses_nothing(tmp_path: Path) -> Non
             'types': ['sensor_msgs/msg/JointState', 'std_msgs/msg/Float64']})
         assert recorder.wait_for_output(r'recording \d+ topic', START_TIMEOUT), \
             harness.outputs()
-        # stamps on simulated time (k Ts) name each sample; 5 s go on after the stop, so the
-        # publishers are there to repair the gap
-        simulator = harness.start('joint_sim', params={'mode': 'realtime', 'duration': 10.0,
+        # stamps on simulated time (k Ts) name each sample; the stop comes once the recorder
+        # has matched joint_sim (its topics found: 0.1 s on a quiet machine, over 2 s under
+        # load) and a second of samples, and at least 4 s go on after it, so the publishers
+        # are there to repair the gap
+        simulator = harness.start('joint_sim', params={'mode': 'realtime', 'duration': 12.0,
                                                        'use_sim_time': True})
         assert simulator.wait_for_output(r'realtime', START_TIMEOUT), harness.outputs()
-        time.sleep(2.0)
+        started = time.monotonic()
+        assert recorder.wait_for_output(r'recording /ground_truth/joint_states', START_TIMEOUT), \
+            harness.outputs()
+        time.sleep(1.0)
         recorder.send(signal.SIGSTOP)
+        stop_sample = (time.monotonic() - started) / SAMPLE_TIME   # realtime: k Ts ≈ wall
         time.sleep(3.0)
         recorder.send(signal.SIGCONT)
         assert simulator.popen.wait(timeout=30.0) == 0, harness.outputs()
@@ -153,7 +159,8 @@ def test_a_recorder_without_cpu_for_seconds_loses_nothing(tmp_path: Path) -> Non
     recorded = read_bag(bag)
     for topic in ('/joint_states', '/ground_truth/joint_states'):
         index = np.round(np.array([stamp_seconds(m) for _, m in recorded[topic]]) / SAMPLE_TIME)
-        assert index[0] < 150 and index[-1] == steps, (topic, index[0], index[-1], steps)
+        assert index[0] < stop_sample - 50 and index[-1] == steps, \
+            (topic, index[0], stop_sample, index[-1], steps)
         missing = sorted(set(range(int(index[0]), steps + 1)) - set(index.astype(int)))
         assert not missing and np.all(np.diff(index) == 1), (topic, missing[:10], len(missing))
     print(f'recorder stopped 3 s of {steps} steps: ' +
