@@ -177,6 +177,12 @@ def fmt(value: float, digits: int) -> str:
     return 'never' if not math.isfinite(value) else f'{value:.{digits}f}'
 
 
+def brief(figures: Figures) -> str:
+    """Format the five reading figures with their units, for the progress lines."""
+    return ', '.join(f'{fmt(value, digits)} {unit}'
+                     for value, (_, unit, digits, _) in zip(figures.values, FIGURES))
+
+
 def meets(value: float, limit: float) -> bool:
     return value <= limit + TOLERANCE
 
@@ -287,7 +293,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         adaptive_run, fixed_run = payload(model, seed)
         adaptive.append(adaptive_run)
         fixed.append(fixed_run)
-        progress(f'seed {seed}: gpc {gpc[-1].values}, pid {pid[-1].values}')
+        progress(f'seed {seed}: gpc {brief(gpc[-1])}; pid {brief(pid[-1])}')
     nominal_model = identify_integrator_model(seed=0, prbs_seed=100)
     plant_rows = []
     for label, params in plants:
@@ -295,7 +301,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                  else identify_integrator_model(params, seed=0, prbs_seed=100))
         plant_rows.append((label, measure('gpc', model, params, 0),
                            measure('pid', None, params, 0)))
-        progress(f'{label}: gpc {plant_rows[-1][1].values}, pid {plant_rows[-1][2].values}')
+        progress(f'{label}: gpc {brief(plant_rows[-1][1])}; pid {brief(plant_rows[-1][2])}')
 
     n = len(gpc)
     out = [f'## Nominal plant, {n} seeds (plant noise and PRBS)', '',
