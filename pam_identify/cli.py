@@ -53,7 +53,8 @@ from pam_identify.objective import MAX_DELAY, IdentificationError
 from pam_sim.cli_parser import EXIT_BAD_INPUT, OneLineParser
 from pam_sim.parameters import ConfigError
 
-__all__ = ['identify_bag', 'build_parser', 'add_data_arguments', 'main', 'METHODS']
+__all__ = ['identify_bag', 'read_bags', 'build_parser', 'add_data_arguments', 'main',
+           'METHODS']
 
 PROG = 'pam_identify'
 METHODS = ('ls', 'ga', 'mga')
@@ -117,6 +118,23 @@ def _settings(generations: int | None, population: int | None,
     return replace(default, **overrides)
 
 
+def read_bags(bag: Path, validate: Path | None, **read: Any
+              ) -> tuple[IdentificationData, IdentificationData | None]:
+    """
+    Read the estimation bag and, when given, the validation bag alike.
+
+    ``read``: the keyword arguments of ``read_identification_data``. Raises ``BagError`` when
+    the two sample times differ by more than 1 %.
+    """
+    data = read_identification_data(bag, **read)
+    validation = read_identification_data(validate, **read) if validate else None
+    if validation is not None and not math.isclose(
+            validation.sample_time, data.sample_time, rel_tol=0.01):
+        raise BagError(validate, f'sample time {validation.sample_time * 1e3:.4g} ms differs '
+                                 f'from the {data.sample_time * 1e3:.4g} ms of {bag}')
+    return data, validation
+
+
 def identify_bag(bag: Path, *, method: str = 'mga', criterion: str = 'simulation', na: int = 2,
                  nb: int = 2, integrator: bool = False, offset: bool | None = None,
                  delay: int | None = None, seed: int = 0,
@@ -147,12 +165,7 @@ def identify_bag(bag: Path, *, method: str = 'mga', criterion: str = 'simulation
         read = {'input_topic': input_topic, 'output_topic': output_topic, 'joint': joint,
                 'input_offset': input_offset, 'max_jitter': max_jitter,
                 'min_samples': _min_samples(na, nb, integrator)}
-        data = read_identification_data(bag, **read)
-        validation = read_identification_data(validate, **read) if validate else None
-        if validation is not None and not math.isclose(
-                validation.sample_time, data.sample_time, rel_tol=0.01):
-            raise BagError(validate, f'sample time {validation.sample_time * 1e3:.4g} ms differs '
-                                     f'from the {data.sample_time * 1e3:.4g} ms of {bag}')
+        data, validation = read_bags(bag, validate, **read)
         settings = _settings(generations, population, encoding)
         results = {}
         for name in methods:

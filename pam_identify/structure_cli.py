@@ -24,11 +24,9 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Sequence, TextIO
 
-import numpy as np
-
-from pam_identify.bag_io import BagError, IdentificationData, one_line, read_identification_data
+from pam_identify.bag_io import BagError, one_line
 from pam_identify.cli import (EXIT_CODES_HELP, EXIT_FAILURE, EXIT_OK, PROG, add_data_arguments,
-                              build_parser)
+                              build_parser, read_bags)
 from pam_identify.identification import MAX_ORDER
 from pam_identify.objective import MAX_DELAY, IdentificationError
 from pam_identify.structure import (CRITERIA, StructureFit, StructureGrid, best_structure,
@@ -192,9 +190,7 @@ def structure_main(argv: Sequence[str], stdout: TextIO | None = None,
     stderr = stderr or sys.stderr
     args = build_structure_parser().parse_args(argv)
     criterion = args.criterion or ('validation' if args.validate else 'mdl')
-    read = {'input_topic': args.input_topic, 'output_topic': args.output_topic,
-            'joint': args.joint, 'input_offset': args.input_offset,
-            'max_jitter': args.max_jitter}
+    read = {name: getattr(args, name) for name in DATA_OPTIONS}
     offset = args.integrator if args.offset is None else args.offset
     try:
         if criterion == 'validation' and args.validate is None:
@@ -203,14 +199,7 @@ def structure_main(argv: Sequence[str], stdout: TextIO | None = None,
                 and not args.report_dir.is_dir():
             raise IdentificationError(f'{args.report_dir}: exists and is not a directory')
         grid = StructureGrid(args.max_na, args.max_nb, args.max_delay, args.integrator, offset)
-        data = read_identification_data(args.bag, **read)
-        validation: IdentificationData | None = None
-        if args.validate is not None:
-            validation = read_identification_data(args.validate, **read)
-            if not np.isclose(validation.sample_time, data.sample_time, rtol=0.01):
-                raise BagError(args.validate, f'sample time {validation.sample_time * 1e3:.4g} '
-                                              f'ms differs from the '
-                                              f'{data.sample_time * 1e3:.4g} ms of {args.bag}')
+        data, validation = read_bags(args.bag, args.validate, **read)
         fits = scan_structures(
             data.u, data.y, grid, sample_time=data.sample_time,
             validation=None if validation is None else (validation.u, validation.y))
