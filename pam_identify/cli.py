@@ -198,46 +198,39 @@ def _progress_printer(method: str, stream: TextIO) -> Any:
 def _write_outputs(out: Path | None, report_dir: Path | None, results: dict[str, Any],
                    data: IdentificationData, validation: IdentificationData | None,
                    chosen: str) -> None:
-    """Render everything into temporary files beside the targets, then rename them in place."""
+    """
+    Render the report into a folder beside its target, write the model, then move the report in.
+
+    The model file is written by ``save_model`` (atomic, its mode kept or 0644) once the report
+    has rendered: a rendering failure writes nothing, a failed model write leaves the former
+    model and report as they were.
+    """
     from pam_identify.report import ALL_REPORT_FILES, write_report
 
-    staged: list[tuple[Path, Path]] = []
-    cleanup: list[Path] = []
+    staging: Path | None = None
     try:
         if report_dir is not None:
             staging = Path(tempfile.mkdtemp(prefix=f'.{report_dir.name}.',
                                             dir=report_dir.resolve().parent))
-            cleanup.append(staging)
             write_report(staging, results, data, validation, chosen if out else None)
-            staged.append((staging, report_dir))
         if out is not None:
             result = results[chosen]
-            handle, temp = tempfile.mkstemp(prefix=f'.{out.name}.', dir=out.resolve().parent)
-            os.close(handle)
-            cleanup.append(Path(temp))
             stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
-            save_model(temp, result.model, comment=(
+            save_model(out, result.model, comment=(
                 f'ARX model identified by {PROG} ({chosen}, criterion {result.criterion}, '
                 f'MSE {result.mse:.6g} rad²) from {data.path}\n'
                 f'{data.samples} samples, Ts = {data.sample_time:g} s, {stamp}\n'
                 'load with: --ros-args --params-file <this file>'))
-            staged.append((Path(temp), out))
-        for source, target in staged:
-            if source.is_dir():
-                target.mkdir(exist_ok=True)
-                fresh = {item.name for item in source.iterdir()}
-                for item in source.iterdir():
-                    os.replace(item, target / item.name)
-                for name in set(ALL_REPORT_FILES) - fresh:  # e.g. validation.png of a former run
-                    (target / name).unlink(missing_ok=True)
-            else:
-                os.replace(source, target)
+        if staging is not None and report_dir is not None:
+            report_dir.mkdir(exist_ok=True)
+            fresh = {item.name for item in staging.iterdir()}
+            for item in staging.iterdir():
+                os.replace(item, report_dir / item.name)
+            for name in set(ALL_REPORT_FILES) - fresh:  # e.g. validation.png of a former run
+                (report_dir / name).unlink(missing_ok=True)
     finally:
-        for path in cleanup:
-            if path.is_dir():
-                shutil.rmtree(path, ignore_errors=True)
-            elif path.exists():
-                path.unlink()
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
 
 
 def _print_summary(stream: TextIO, results: dict[str, Any], data: IdentificationData,

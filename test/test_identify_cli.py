@@ -56,6 +56,9 @@ def test_least_squares_recovers_the_model_and_writes_a_params_file(
     assert model.noise_variance == pytest.approx(2e-5 ** 2, rel=0.15)
     summary = capsys.readouterr().out
     assert 'ls: a = [' in summary and f'model (ls) written to {out}' in summary
+    # readable by the other users who run the nodes (save_model's 0644, not mkstemp's 0600)
+    assert out.stat().st_mode & 0o777 == 0o644
+    assert [item.name for item in tmp_path.iterdir()] == ['model.yaml']   # no temporary left
 
 
 def test_all_methods_report_and_validation(bags: dict[str, Path], tmp_path: Path) -> None:
