@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from process_harness import ManagedProcess, Observer, ProcessHarness, Received, stamp_seconds
+from process_harness import (ManagedProcess, Observer, ProcessHarness, Received, labelled,
+                             stamp_seconds)
 
 SAMPLE_TIME = 0.01  # s
 LOOP_SCRIPTS = ('joint_sim', 'mrls_estimator', 'mvc_controller', 'trajectory_generator')
@@ -124,8 +125,7 @@ def settled_error(loop: Loop, step_times: list[float], step: int, end: float) ->
 
 def controller_values(received: Received) -> dict[str, float]:
     """Return the labelled values of one ``controller_diagnostics`` message."""
-    message = received.message
-    return dict(zip(message.layout.dim[0].label.split(','), message.data))
+    return labelled(received.message)
 
 
 def wait_controlling(loop: Loop, since: float) -> dict[str, float]:

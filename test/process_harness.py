@@ -568,6 +568,11 @@ def sample_state(position: float, step: int, joint: str = 'pam_joint') -> Any:
     return message
 
 
+def labelled(message: Any) -> dict[str, float]:
+    """Return a labelled ``Float64MultiArray`` (``layout.dim[0].label`` names) as name -> value."""
+    return dict(zip(message.layout.dim[0].label.split(','), message.data))
+
+
 def stamp_seconds(message: Any) -> float:
     """``header.stamp`` of a stamped message [s]."""
     return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec

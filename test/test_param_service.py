@@ -18,7 +18,7 @@ import pytest
 
 from pam_sim.parameters import near_miss, spec
 from process_harness import (Observer, ParameterClient, PControllerRun, ProcessHarness,
-                             require_scripts, sample_state)
+                             labelled, require_scripts, sample_state)
 
 pytestmark = pytest.mark.ros
 
@@ -128,11 +128,6 @@ def test_an_array_element_out_of_range_is_refused_at_start() -> None:
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
-
-
-def labelled(message: Any) -> dict[str, float]:
-    names = message.layout.dim[0].label.split(',')
-    return dict(zip(names, message.data))
 
 
 def test_estimator_forgetting_factor_at_run_time(tmp_path: Path) -> None:

@@ -18,18 +18,13 @@ import pytest
 from pam_identify.arx import ArxModel
 from pam_identify.model_file import load_model, save_model
 from process_harness import (Observer, ParameterClient, PControllerRun, ProcessHarness,
-                             require_scripts, sample_state)
+                             labelled, require_scripts, sample_state)
 
 pytestmark = pytest.mark.ros
 
 # The estimator starts from INITIAL; the samples come from PLANT (another gain and poles).
 INITIAL = ArxModel(a=(-1.5, 0.6), b=(0.02, 0.01), noise_variance=1e-6)
 PLANT = ArxModel(a=(-1.6, 0.68), b=(0.04, 0.03))
-
-
-def labelled(message) -> dict[str, float]:
-    """Return a labelled Float64MultiArray as name -> value."""
-    return dict(zip(message.layout.dim[0].label.split(','), message.data))
 
 
 def test_estimator_saves_its_estimate_and_resets_to_the_model_file(tmp_path: Path) -> None:
